@@ -17,7 +17,8 @@ import numpy as np
 class Wall:
     """A plane wall perpendicular to a horizontal axis, drawn as a segment.
 
-    axis: index of the axis the wall is perpendicular to (0 = x, 2 = z in 3D).
+    axis: index of the horizontal axis the wall is perpendicular to (0 = x; 0 or 1
+    in 3D, where the last axis, z, is vertical).
     position: coordinate of the wall plane along ``axis`` [m].
     side: +1 if grains are on the + side of the plane, -1 otherwise.
     y_min, y_max: vertical extent drawn for the wall [m] (the gate's lower edge rises

@@ -1,0 +1,172 @@
+"""From a validated :class:`~sph_service.scene.Scene` to a ready :class:`Simulation`.
+
+The builder resolves the effects into a :class:`StepperSpec` (what gets compiled),
+derives the numeric parameters (``params``), lays out grains and boundaries, and
+allocates only the fields that the named effects need.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..engine import stepper as st
+from ..engine.kernels import DERIVATIVES, KERNELS, SUPPORT
+from ..engine.simulation import Meta, Simulation
+from ..scene.loading import SceneError
+from .geometry import build_layout
+
+
+def estimate_particles(scene) -> int:
+    """Grain count of a scene without building it (for the particle cap)."""
+    g = scene.geometry
+    if scene.dimension == 1:
+        return g.layers if g.kind == "column" else g.per_layer
+    if scene.dimension == 2:
+        return g.layers * g.per_layer
+    return g.layers * g.per_layer * g.per_layer
+
+
+def spec_for(scene) -> st.StepperSpec:
+    pipe = scene.pipeline
+    return st.StepperSpec(
+        dim=scene.dimension,
+        kernel=KERNELS[scene.kernel.kind],
+        derivative=DERIVATIVES[scene.kernel.derivative],
+        pressure="pressure" in pipe,
+        gravity="gravity" in pipe,
+        dissipation="dissipation" in pipe,
+        walls="mirror_walls" in pipe,
+        bottom="bottom_particles" in pipe,
+        gate="gate" in pipe,
+        relaxation="relaxation" in pipe,
+        reorder_interval=scene.integrator.reorder_interval,
+    )
+
+
+def build_simulation(scene) -> Simulation:
+    """Build the engine for ``scene``. Raises SceneError for scenes that cannot run."""
+    n_est = estimate_particles(scene)
+    if n_est > scene.limits.max_particles:
+        raise SceneError(
+            f"geometry: {n_est} grains exceed limits.max_particles = {scene.limits.max_particles}"
+        )
+    try:
+        lay = build_layout(scene)
+    except ValueError as exc:
+        raise SceneError(str(exc)) from None
+    dim = scene.dimension
+    mat = scene.material
+    spacing = scene.geometry.spacing * mat.grain_diameter  # particle spacing [m]
+    kind = KERNELS[scene.kernel.kind]
+    h = scene.kernel.smoothing_scale * spacing
+    support = SUPPORT[kind] * h
+    if scene.kernel.kind == "composite":
+        mass = mat.density * h**dim  # single-particle density condition (2): m W(0) = rho0
+    else:
+        mass = mat.density * lay.cell_volume  # continuum kernels: rho0 x volume per grain
+    spec = spec_for(scene)
+
+    params = np.zeros(st.N_PARAMS)
+    params[st.P_H] = h
+    params[st.P_SUPPORT] = support
+    params[st.P_MASS] = mass
+    params[st.P_RHO0] = mat.density
+    params[st.P_C] = mat.sound_speed
+    params[st.P_GAMMA] = mat.gamma
+    params[st.P_CU] = scene.integrator.courant
+    params[st.P_D] = spacing
+    params[st.P_RHO_MAX] = scene.limits.density_bound * mat.density
+    params[st.P_GATE_INDEX] = -1
+    params[st.P_GATE_T0] = 1e300
+    params[st.P_RELAX_UNTIL] = -1.0
+    if scene.dissipation is not None:
+        params[st.P_MU] = scene.dissipation.mu
+        params[st.P_EPS] = scene.dissipation.eps
+    else:
+        params[st.P_EPS] = 0.01
+    gravity = np.zeros(dim)
+    if scene.gravity is not None:
+        gravity = np.asarray(scene.gravity.g, dtype=np.float64)
+        params[st.P_G0 : st.P_G0 + dim] = gravity
+
+    walls = []
+    names = []
+    for name, axis, pos in lay.walls if spec.walls else []:
+        walls.append([axis, pos, 0.0, -1e300, 1.0])
+        names.append(name)
+    gate_index = -1
+    if spec.gate:
+        gate_index = names.index("gate")
+        walls[gate_index][st.W_YLOW] = 0.0
+        params[st.P_GATE_INDEX] = gate_index
+        params[st.P_GATE_T0] = scene.gate.open_time
+        params[st.P_GATE_SPEED] = scene.gate.lift_speed
+        params[st.P_GATE_Y0] = 0.0
+    if spec.relaxation:
+        r = scene.relaxation
+        params[st.P_RELAX_RATE] = r.rate
+        if r.until is not None:
+            params[st.P_RELAX_UNTIL] = r.until
+        elif spec.gate:
+            params[st.P_RELAX_UNTIL] = scene.gate.open_time
+        else:
+            params[st.P_RELAX_UNTIL] = 1e300
+    if spec.bottom:
+        params[st.P_BOTTOM_Y] = 0.0
+        params[st.P_BOTTOM_WINDOW] = scene.bottom_particles.fit_window * spacing
+
+    steps_needed = scene.end_time / (scene.integrator.courant * spacing / mat.sound_speed)
+    if steps_needed > scene.limits.max_steps:
+        raise SceneError(
+            f"end_time: needs about {steps_needed:.3g} steps, beyond limits.max_steps = {scene.limits.max_steps}"
+        )
+    meta = Meta(
+        name=scene.name, dim=dim, grain_diameter=spacing, gravity=gravity, wall_names=tuple(names),
+        gate_index=gate_index, pipeline=scene.pipeline, column_width=lay.column_width,
+        column_height=lay.column_height,
+    )  # fmt: skip
+    dtype = np.float32 if scene.integrator.precision == "float32" else np.float64
+    bottom = lay.bottom if lay.bottom is not None else np.zeros((0, dim))
+    b_origin = lay.bottom_origin if lay.bottom_origin is not None else np.zeros(max(dim - 1, 0))
+    b_count = lay.bottom_count if lay.bottom_count is not None else np.ones(max(dim - 1, 0), dtype=np.int64)
+    return Simulation(
+        spec, params, meta, lay.x, lay.v, np.array(walls, dtype=np.float64).reshape(-1, st.N_WALL_COLS),
+        bottom, b_origin, b_count, lay.domain_lo, lay.domain_hi, dtype,
+    )  # fmt: skip
+
+
+def describe_pipeline(scene) -> str:
+    """One line per stage of the resolved pipeline, with its parameters."""
+    spec = spec_for(scene)
+    m = scene.material
+    lines = [
+        f"scene {scene.name}: {scene.dimension}D, {estimate_particles(scene)} grains, d = {m.grain_diameter} m",
+        f"  neighbours   cell list, support H = {SUPPORT[spec.kernel] * scene.kernel.smoothing_scale:g} h, "
+        f"kernel {scene.kernel.kind} (k = {scene.kernel.smoothing_scale:g}, derivative: {scene.kernel.derivative})",
+    ]
+    for name in scene.pipeline:
+        if name == "pressure":
+            lines.append(f"  pressure     density summation (10), EOS (5): c_s = {m.sound_speed} m/s, gamma = {m.gamma}")
+        elif name == "dissipation":
+            lines.append(f"  dissipation  Monaghan: mu = {scene.dissipation.mu}, eps = {scene.dissipation.eps}")
+        elif name == "gravity":
+            lines.append(f"  gravity      g = {scene.gravity.g} m/s^2")
+        elif name == "mirror_walls":
+            lines.append("  mirror_walls mirror ghost particles")
+        elif name == "bottom_particles":
+            lines.append(f"  bottom       fixed row, pressure fit over {scene.bottom_particles.fit_window} d")
+        elif name == "gate":
+            g = scene.gate
+            how = "removed" if g.lift_speed == 0 else f"lifted at {g.lift_speed} m/s"
+            lines.append(f"  gate         opens at t = {g.open_time} s, {how}")
+        elif name == "relaxation":
+            r = scene.relaxation
+            until = f"t = {r.until} s" if r.until is not None else ("the gate opens" if spec.gate else "the end")
+            lines.append(f"  relaxation   1/tau = {r.rate} 1/s until {until}")
+    lines.append(f"  integrator   kick-drift-kick, C_u = {scene.integrator.courant}, {scene.integrator.precision}")
+    return "\n".join(lines)
+
+
+_ = math

@@ -1,0 +1,68 @@
+"""Reduced quantities of a grain configuration: runout, height, profile, contacts.
+
+Conventions (SI units): the left wall is x = 0 and the bottom-row centres are at
+height 0. Runout is the front edge of a grain, max(x) + d/2, measured from the left
+wall; height is the top edge, max(y) + d/2, above the bottom-row centres. The same
+definitions apply to the initial column, so (L_inf - L_i)/L_i compares like with like.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .neighbours import pairs_cell_list
+
+
+def runout(x: np.ndarray, d: float) -> float:
+    """Front edge of the farthest grain [m]."""
+    return float(x[:, 0].max() + 0.5 * d) if x.shape[1] > 1 else 0.0
+
+
+def height(x: np.ndarray, d: float) -> float:
+    """Top edge of the highest grain [m]."""
+    return float(x[:, -1].max() + 0.5 * d)
+
+
+def connected_components(x: np.ndarray, radius: float) -> np.ndarray:
+    """Label grains connected by chains of centre distances <= radius (union-find)."""
+    n = x.shape[0]
+    lo = x.min(axis=0) - radius
+    hi = x.max(axis=0) + radius
+    pairs = pairs_cell_list(np.asarray(x, dtype=np.float64), radius, lo, hi)
+    parent = np.arange(n)
+
+    def find(i):
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for i, j in pairs:
+        ri, rj = find(i), find(j)
+        if ri != rj:
+            parent[max(ri, rj)] = min(ri, rj)
+    return np.array([find(i) for i in range(n)])
+
+
+def deposit_front(x: np.ndarray, d: float, contact: float = 1.25) -> tuple[float, int]:
+    """Front edge [m] of the connected deposit, and its grain count.
+
+    The deposit is the largest set of grains connected by centre distances
+    <= ``contact`` x d: isolated grains that rolled far are not part of it.
+    """
+    if x.shape[1] == 1:
+        return 0.0, x.shape[0]
+    labels = connected_components(x, contact * d)
+    vals, counts = np.unique(labels, return_counts=True)
+    main = vals[np.argmax(counts)]
+    sel = labels == main
+    return float(x[sel, 0].max() + 0.5 * d), int(sel.sum())
+
+
+def surface_profile(x: np.ndarray, d: float, x_max: float) -> list[list[float]]:
+    """Free-surface height (top edge [m]) in bins of width d along x, [x_centre, h]."""
+    nb = max(1, int(np.ceil(x_max / d)))
+    top = np.zeros(nb)
+    b = np.clip((x[:, 0] / d).astype(int), 0, nb - 1)
+    np.maximum.at(top, b, x[:, -1] + 0.5 * d)
+    return [[float((i + 0.5) * d), float(top[i])] for i in range(nb)]

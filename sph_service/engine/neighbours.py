@@ -1,0 +1,150 @@
+"""Cell-linked lists: O(N) neighbour search with cells of the support size H.
+
+The grid covers the domain box padded by one empty cell on every side, so the 3^D
+neighbour cells of any particle inside the box exist and no bound check is needed in
+the interaction loops. Particles are binned by a stable counting sort: ``order`` lists
+particle indices cell by cell and ``cell_start[c] : cell_start[c + 1]`` is cell c's
+slice of it. The engine also permutes the particles themselves into cell order every
+few steps, so that neighbours are close in memory (unsorted memory order is several
+times slower at 10^6 particles).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+from numba import njit
+
+
+class Grid:
+    """A uniform grid of cubic cells of side ``cell`` [m] over ``[lo, hi]`` (padded)."""
+
+    def __init__(self, lo, hi, cell):
+        lo = np.asarray(lo, dtype=np.float64)
+        hi = np.asarray(hi, dtype=np.float64)
+        self.dim = lo.size
+        self.cell = float(cell)
+        # one padding cell below lo: cell coordinate = floor((x - origin) / cell)
+        self.origin = lo - self.cell
+        # floor + 1 so that a particle exactly on ``hi`` is still in an inner cell
+        n_inner = np.floor((hi - lo) / self.cell).astype(np.int64) + 1
+        self.shape = n_inner + 2  # padding on both sides
+        self.strides = np.ones(self.dim, dtype=np.int64)
+        for a in range(1, self.dim):
+            self.strides[a] = self.strides[a - 1] * self.shape[a - 1]
+        self.n_cells = int(np.prod(self.shape))
+        offs = []
+        for combo in itertools.product((-1, 0, 1), repeat=self.dim):
+            offs.append(int(np.dot(combo, self.strides)))
+        self.offsets = np.array(sorted(offs), dtype=np.int64)
+
+    def arrays(self):
+        """(origin, inverse cell size, shape, strides, offsets) for compiled code."""
+        return self.origin, 1.0 / self.cell, self.shape, self.strides, self.offsets
+
+
+@njit(cache=True)
+def cell_index(xi, origin, inv_cell, shape, strides):
+    """Linear cell index of one position.
+
+    Clamped to the inner cells, so that the 3^D neighbour cells always exist: a
+    position outside the box (which the engine reports as a divergence before it
+    bins) can never make the interaction loops read out of bounds.
+    """
+    c = 0
+    for a in range(xi.shape[0]):
+        ca = int(math.floor((xi[a] - origin[a]) * inv_cell))
+        if ca < 1:
+            ca = 1
+        elif ca > shape[a] - 2:
+            ca = shape[a] - 2
+        c += ca * strides[a]
+    return c
+
+
+@njit(cache=True)
+def build_cell_list(x, n, origin, inv_cell, shape, strides, cell_of, cell_start, order):
+    """Bin the first ``n`` rows of ``x`` (stable counting sort).
+
+    Writes cell_of[:n], cell_start[:n_cells + 1] and order[:n].
+    """
+    n_cells = cell_start.shape[0] - 1
+    for c in range(n_cells + 1):
+        cell_start[c] = 0
+    for i in range(n):
+        c = cell_index(x[i], origin, inv_cell, shape, strides)
+        cell_of[i] = c
+        cell_start[c + 1] += 1
+    for c in range(n_cells):
+        cell_start[c + 1] += cell_start[c]
+    # cursor: reuse order as scratch is unsafe; walk with a per-cell fill count
+    for i in range(n):
+        c = cell_of[i]
+        order[cell_start[c]] = i
+        cell_start[c] += 1
+    # cell_start[c] now holds the end of cell c: shift back by one cell
+    for c in range(n_cells, 0, -1):
+        cell_start[c] = cell_start[c - 1]
+    cell_start[0] = 0
+
+
+@njit(cache=True)
+def neighbour_pairs(x, n, radius, origin, inv_cell, shape, strides, offsets, cell_start, order, cell_of):
+    """All pairs (i, j), i != j, with |x_i - x_j|^2 <= radius^2 (1 + 1e-9), via the cell list.
+
+    Used by tests and diagnostics; the engine's interaction loops walk the cells inline.
+    Returns an (M, 2) array sorted by (i, j).
+    """
+    r2max = radius * radius * (1.0 + 1e-9)
+    count = 0
+    cap = 16 * n + 16
+    out = np.empty((cap, 2), dtype=np.int64)
+    dim = x.shape[1]
+    for i in range(n):
+        ci = cell_of[i]
+        for off in offsets:
+            c = ci + off
+            for s in range(cell_start[c], cell_start[c + 1]):
+                j = order[s]
+                if j == i:
+                    continue
+                r2 = 0.0
+                for a in range(dim):
+                    dx = x[i, a] - x[j, a]
+                    r2 += dx * dx
+                if r2 <= r2max:
+                    if count == out.shape[0]:
+                        bigger = np.empty((2 * out.shape[0], 2), dtype=np.int64)
+                        bigger[:count] = out[:count]
+                        out = bigger
+                    out[count, 0] = i
+                    out[count, 1] = j
+                    count += 1
+    res = out[:count]
+    idx = np.argsort(res[:, 0] * (n + 1) + res[:, 1])
+    return res[idx]
+
+
+def pairs_brute_force(x, radius):
+    """Reference: all ordered pairs i != j with r^2 <= radius^2 (1 + 1e-9), O(N^2)."""
+    x = np.asarray(x, dtype=np.float64)
+    d2 = ((x[:, None, :] - x[None, :, :]) ** 2).sum(axis=-1)
+    ok = d2 <= radius * radius * (1.0 + 1e-9)
+    np.fill_diagonal(ok, False)
+    i, j = np.nonzero(ok)
+    return np.stack([i, j], axis=1).astype(np.int64)
+
+
+def pairs_cell_list(x, radius, lo, hi):
+    """Convenience wrapper: bin ``x`` on a grid of cell size ``radius`` and list pairs."""
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    grid = Grid(lo, hi, radius)
+    origin, inv, shape, strides, offsets = grid.arrays()
+    n = x.shape[0]
+    cell_of = np.empty(n, dtype=np.int64)
+    cell_start = np.empty(grid.n_cells + 1, dtype=np.int64)
+    order = np.empty(n, dtype=np.int64)
+    build_cell_list(x, n, origin, inv, shape, strides, cell_of, cell_start, order)
+    return neighbour_pairs(x, n, radius, origin, inv, shape, strides, offsets, cell_start, order, cell_of)

@@ -1,0 +1,286 @@
+"""The engine's Python face: state, stepping, energy and save/restore.
+
+A :class:`Simulation` owns the grain arrays and the compiled time loop. It knows
+nothing of files except its own ``.npz`` state; runs with observers live in
+:mod:`sph_service.engine.run`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import stepper as st
+from .eos import specific_internal_energy
+from .neighbours import Grid
+from .observer import Frame, Wall
+
+STATE_VERSION = 1
+
+
+class DivergenceError(RuntimeError):
+    """The run produced non-physical values; the message names step, time and grain."""
+
+    def __init__(self, message, *, code, step, time, particle):
+        super().__init__(message)
+        self.code = code
+        self.step = step
+        self.time = time
+        self.particle = particle
+
+
+@dataclass
+class Meta:
+    """What the engine needs to know about a scene beyond the arrays (SI units)."""
+
+    name: str
+    dim: int
+    grain_diameter: float  # d [m] (particle spacing of the lattice)
+    gravity: np.ndarray  # g [m/s^2]
+    wall_names: tuple[str, ...]
+    gate_index: int  # -1: no gate
+    pipeline: tuple[str, ...]
+    column_width: float = 0.0  # [m]
+    column_height: float = 0.0  # [m]
+    extra: dict = field(default_factory=dict)
+
+
+class Simulation:
+    """Grains, boundaries and the compiled stepper of one scene."""
+
+    def __init__(self, spec, params, meta, x, v, walls, bottom, b_origin, b_count, dom_lo, dom_hi, dtype):
+        self.spec = spec
+        self.meta = meta
+        self.params = np.ascontiguousarray(params, dtype=np.float64)
+        self.dtype = np.dtype(dtype)
+        n, dim = x.shape
+        self.n = n
+        self.dim = dim
+        f = self.dtype
+        self.x = np.ascontiguousarray(x, dtype=f)
+        self.v = np.ascontiguousarray(v, dtype=f)
+        self.a = np.zeros((n, dim), dtype=f)
+        need_diss = spec.dissipation or spec.friction
+        need_bnd = spec.walls or spec.bottom
+        self.a_diss = np.zeros((n if need_diss else 0, dim), dtype=f)
+        self.a_bnd = np.zeros((n if need_bnd else 0, dim), dtype=f)
+        self.rho = np.full(n if spec.pressure else 0, params[st.P_RHO0], dtype=f)
+        self.p = np.zeros(n if spec.pressure else 0, dtype=f)
+        self.ids = np.arange(n, dtype=np.int64)
+        self.walls = np.ascontiguousarray(walls, dtype=np.float64).reshape(-1, st.N_WALL_COLS)
+        n_fixed = bottom.shape[0] if spec.bottom else 0
+        cap = n_fixed + (n * self.walls.shape[0] if spec.walls else 0)
+        self.n_fixed = n_fixed
+        self.bx = np.zeros((max(cap, 1), dim), dtype=f)
+        if n_fixed:
+            self.bx[:n_fixed] = bottom
+        self.bottom = np.asarray(bottom, dtype=np.float64).reshape(-1, dim)
+        self.bv = np.zeros_like(self.bx)
+        self.brho = np.full(self.bx.shape[0], params[st.P_RHO0], dtype=f)
+        self.bp = np.zeros(self.bx.shape[0], dtype=f)
+        self.bsrc = np.full(self.bx.shape[0], st.BOTTOM, dtype=np.int64)
+        self.bwall = np.full(self.bx.shape[0], -1, dtype=np.int64)
+        self.b_origin = np.asarray(b_origin, dtype=np.float64).reshape(-1)
+        self.b_count = np.asarray(b_count, dtype=np.int64).reshape(-1)
+        self.dom_lo = np.asarray(dom_lo, dtype=np.float64)
+        self.dom_hi = np.asarray(dom_hi, dtype=np.float64)
+        H = float(params[st.P_SUPPORT])
+        self.grid = Grid(self.dom_lo - H, self.dom_hi + H, H)
+        self.cell_of = np.zeros(n, dtype=np.int64)
+        self.cell_start = np.zeros(self.grid.n_cells + 1, dtype=np.int64)
+        self.order = np.zeros(n, dtype=np.int64)
+        self.bcell_of = np.zeros(self.bx.shape[0], dtype=np.int64)
+        self.bcell_start = np.zeros(self.grid.n_cells + 1, dtype=np.int64)
+        self.border = np.zeros(self.bx.shape[0], dtype=np.int64)
+        self.tmp_vec = np.zeros((n, dim), dtype=f)
+        self.tmp_sca = np.zeros(n, dtype=f)
+        self.tmp_id = np.zeros(n, dtype=np.int64)
+        self.bin_acc = np.zeros((max(n_fixed, 1), 5), dtype=np.float64)
+        self.clock = np.zeros(3, dtype=np.float64)  # t [s], step, forces initialised
+        self.acc = np.zeros(st.N_ACC, dtype=np.float64)
+        self.status = np.zeros(4, dtype=np.int64)
+        self._advance = st.make_stepper(spec)
+        self.energy0 = None
+
+    # ------------------------------------------------------------------ stepping
+    @property
+    def time(self) -> float:
+        return float(self.clock[0])
+
+    @property
+    def step(self) -> int:
+        return int(self.clock[1])
+
+    def _call(self, t_end: float, max_steps: int) -> int:
+        g = self.grid
+        return self._advance(
+            self.x, self.v, self.a, self.a_diss, self.a_bnd, self.rho, self.p, self.ids,
+            self.bx, self.bv, self.brho, self.bp, self.bsrc, self.bwall, self.n_fixed,
+            self.b_origin, self.b_count,
+            self.walls, self.params, self.dom_lo, self.dom_hi,
+            g.origin, 1.0 / g.cell, g.shape, g.strides, g.offsets,
+            self.cell_of, self.cell_start, self.order, self.bcell_of, self.bcell_start, self.border,
+            self.tmp_vec, self.tmp_sca, self.tmp_id, self.bin_acc,
+            self.clock, self.acc, self.status, float(t_end), int(max_steps),
+        )  # fmt: skip
+
+    def initialise(self):
+        """Evaluate densities, pressures and forces at the current positions."""
+        if self.clock[2] == 0.0:
+            self._check(self._call(self.time, 0))
+            if self.energy0 is None:
+                self.energy0 = self.energy()
+
+    def advance_to(self, t_end: float, max_steps: int = 2**62) -> None:
+        """Advance until simulated time ``t_end`` [s] (the last step is shortened to land
+        on it exactly) or ``max_steps`` steps. Raises DivergenceError."""
+        self.initialise()
+        self._check(self._call(t_end, max_steps))
+
+    def _check(self, code: int):
+        if code == st.OK:
+            return
+        step, pid = int(self.status[1]), int(self.status[2])
+        raise DivergenceError(
+            f"diverged at step {step}, t = {self.time:.6g} s, grain {pid}: {st.STATUS_TEXT.get(code, code)}",
+            code=code, step=step, time=self.time, particle=pid,
+        )  # fmt: skip
+
+    # ------------------------------------------------------------------ inputs
+    def wall_index(self, name: str) -> int:
+        return self.meta.wall_names.index(name)
+
+    def set_wall_velocity(self, name: str, velocity: float):
+        """Velocity of a wall along its normal axis [m/s] (a piston)."""
+        self.walls[self.wall_index(name), st.W_VEL] = velocity
+
+    def set_gravity(self, g):
+        g = np.asarray(g, dtype=np.float64)
+        self.params[st.P_G0 : st.P_G0 + self.dim] = g
+        self.meta.gravity = g.copy()
+
+    def open_gate(self, at_time: float | None = None, lift_speed: float | None = None):
+        """Open the gate at ``at_time`` [s] (default now), removed or lifted."""
+        if self.meta.gate_index < 0:
+            raise ValueError("this scene has no gate")
+        self.params[st.P_GATE_T0] = self.time if at_time is None else at_time
+        if lift_speed is not None:
+            self.params[st.P_GATE_SPEED] = lift_speed
+
+    def set_gate_lift(self, height: float):
+        """Lower edge of the gate [m] above its closed position; >= domain top removes it."""
+        g = self.meta.gate_index
+        if g < 0:
+            raise ValueError("this scene has no gate")
+        self.params[st.P_GATE_T0] = 1e300  # manual control: no timed opening
+        if height >= self.dom_hi[-1]:
+            self.walls[g, st.W_ACTIVE] = 0.0
+        else:
+            self.walls[g, st.W_ACTIVE] = 1.0
+            self.walls[g, st.W_YLOW] = self.params[st.P_GATE_Y0] + height
+
+    @property
+    def gate_open(self) -> bool:
+        g = self.meta.gate_index
+        if g < 0:
+            return False
+        return self.walls[g, st.W_ACTIVE] == 0.0 or self.walls[g, st.W_YLOW] > self.params[st.P_GATE_Y0]
+
+    # ------------------------------------------------------------------ diagnostics
+    def energy(self) -> dict:
+        """Energy budget [J] (2D: J per metre of thickness).
+
+        kinetic + potential + internal (sum m e(rho), e from the EOS) is the mechanical
+        energy E. ``work_dissipation`` and ``work_friction`` are the work done by those
+        forces since the start (<= 0), ``removed_relaxation`` the kinetic energy that
+        relaxation took out (>= 0). ``unaccounted`` = E - E0 - W_dissipation - W_friction
+        + removed_relaxation: what the discretisation itself created (> 0) or lost
+        (< 0). It stays near zero for a conservative scheme; the paper's composite
+        derivative makes it grow (MODEL.md, finding 2), and so does the bottom row,
+        whose extrapolated pressure is not derived from a potential.
+        ``work_boundary`` (diagnostic only) is the work of the ghost and bottom-particle
+        pressure forces; most of it is paid back by the internal energy the same
+        contacts store, so it is not part of the budget.
+        """
+        m = float(self.params[st.P_MASS])
+        v = self.v.astype(np.float64)
+        x = self.x.astype(np.float64)
+        ke = 0.5 * m * float((v * v).sum())
+        g = np.asarray(self.meta.gravity, dtype=np.float64) if self.spec.gravity else np.zeros(self.dim)
+        pe = -m * float((x @ g).sum())
+        if self.spec.pressure:
+            e = specific_internal_energy(self.rho, self.params[st.P_RHO0], self.params[st.P_C], self.params[st.P_GAMMA])
+            ie = m * float(e.sum())
+        else:
+            ie = 0.0
+        out = {
+            "kinetic": ke,
+            "potential": pe,
+            "internal": ie,
+            "total": ke + pe + ie,
+            "work_dissipation": float(self.acc[st.ACC_DISSIPATION]),
+            "removed_relaxation": float(self.acc[st.ACC_RELAXATION]),
+            "work_boundary": float(self.acc[st.ACC_BOUNDARY]),
+            "work_friction": float(self.acc[st.ACC_FRICTION]),
+        }
+        if self.energy0 is not None:
+            out["unaccounted"] = (
+                out["total"] - self.energy0["total"] - out["work_dissipation"] - out["work_friction"]
+                + out["removed_relaxation"]
+            )  # fmt: skip
+        return out
+
+    def current_walls(self) -> tuple[Wall, ...]:
+        out = []
+        top = float(self.dom_hi[-1])
+        for i, name in enumerate(self.meta.wall_names):
+            w = self.walls[i]
+            if w[st.W_ACTIVE] == 0.0:
+                continue
+            side = 1 if w[st.W_POS] <= 0.5 * (self.dom_lo[int(w[0])] + self.dom_hi[int(w[0])]) else -1
+            out.append(Wall(int(w[0]), float(w[st.W_POS]), side, float(max(w[st.W_YLOW], self.dom_lo[-1])), top, name))
+        return tuple(out)
+
+    def sorted_view(self):
+        """(order) that puts grains in id order."""
+        return np.argsort(self.ids, kind="stable")
+
+    def frame(self, scalars=None) -> Frame:
+        o = self.sorted_view()
+        f4 = np.float32
+        n = self.n
+        rho = self.rho[o].astype(f4) if self.spec.pressure else np.full(n, self.params[st.P_RHO0], f4)
+        p = self.p[o].astype(f4) if self.spec.pressure else np.zeros(n, f4)
+        return Frame(
+            time=self.time, step=self.step, positions=self.x[o].astype(f4), velocities=self.v[o].astype(f4),
+            density=rho, pressure=p, ids=self.ids[o].astype(np.int32), scalars=dict(scalars or {}),
+            walls=self.current_walls(),
+        )  # fmt: skip
+
+    # ------------------------------------------------------------------ state
+    _STATE_ARRAYS = ("x", "v", "a", "a_diss", "a_bnd", "rho", "p", "ids", "walls", "params", "clock", "acc")
+
+    def save(self, path) -> None:
+        """Write the whole engine state to ``path`` (.npz). Restoring it into a
+        Simulation built from the same scene continues bit-for-bit identically."""
+        arrays = {k: getattr(self, k) for k in self._STATE_ARRAYS}
+        e0 = self.energy0 or {}
+        np.savez(
+            path, version=np.array(STATE_VERSION), energy0=np.array([e0.get("total", np.nan)]),
+            energy0_keys=np.array(list(e0.keys())), energy0_vals=np.array(list(e0.values()), dtype=np.float64),
+            **arrays,
+        )  # fmt: skip
+
+    def restore(self, path) -> None:
+        with np.load(path) as z:
+            if int(z["version"]) != STATE_VERSION:
+                raise ValueError(f"state file version {int(z['version'])}, expected {STATE_VERSION}")
+            for k in self._STATE_ARRAYS:
+                cur = getattr(self, k)
+                new = z[k]
+                if new.shape != cur.shape or new.dtype != cur.dtype:
+                    raise ValueError(f"state file: {k} has shape {new.shape} {new.dtype}, scene needs {cur.shape} {cur.dtype}")
+                cur[...] = new
+            keys = [str(s) for s in z["energy0_keys"]]
+            self.energy0 = dict(zip(keys, (float(v) for v in z["energy0_vals"]))) if keys else None

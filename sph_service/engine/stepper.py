@@ -1,0 +1,599 @@
+"""The compiled time loop: neighbours, effects and the kick-drift-kick integrator.
+
+:func:`make_stepper` returns one numba function, specialised on the *structure* of a
+scene (dimension, kernel, derivative, which effects run). Structural switches are
+closure constants, so a disabled effect's code is not in the compiled function at
+all; numeric parameters travel in the ``params`` array, so changing c_s or mu does
+not recompile. One call advances many steps (until ``t_end`` or ``max_steps``), which
+is what makes small scenes fast: no Python round trip per step.
+
+Per step (MODEL.md "Time integration"), with dt = C_u d / (c_s + max|u|):
+
+    u <- u + a dt/2             (kick; the work of each force family is booked)
+    x <- x + u dt               (drift; wall-crossing and domain checks)
+    walls and gate move         (mirror ghosts are rebuilt at the new positions)
+    rho_i = sum_j m W_ij        (10), ghosts and bottom particles included
+    P_i = EOS(rho_i)            (5); bottom P extrapolated from the grains above
+    a_i = -sum_j m [(P_i+P_j)/(rho_i rho_j) + Pi_ij] grad_i W_ij + g    (11)
+    u <- u + a dt/2             (kick)
+    u <- u exp(-dt/tau)         (relaxation, only while it is on)
+
+Interaction loops are gather-only (particle i writes only its own entries), so the
+``prange`` loops need no atomics; every pass has a plain reference in
+:mod:`sph_service.engine.reference`.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit, prange
+
+from .eos import density_from_pressure, pressure
+from .kernels import COMPOSITE, DERIV_COMPOSITE, SUPPORT_TOL, kernel_df, kernel_f
+from .neighbours import build_cell_list, cell_index
+
+# --- params[] layout (all SI units) -------------------------------------------------
+P_H = 0  # smoothing length h [m]
+P_SUPPORT = 1  # support radius H = R h [m]
+P_MASS = 2  # particle mass m [kg] (2D: kg per metre of thickness)
+P_RHO0 = 3  # nominal density rho0 [kg/m^3]
+P_C = 4  # elastic wave speed c_s [m/s]
+P_GAMMA = 5  # EOS exponent gamma [-]
+P_MU = 6  # Monaghan dissipation coefficient mu [-]
+P_EPS = 7  # dissipation regulariser epsilon [-]
+P_CU = 8  # Courant number C_u [-]
+P_D = 9  # grain diameter d [m]
+P_RELAX_RATE = 10  # relaxation rate 1/tau [1/s]
+P_RELAX_UNTIL = 11  # relaxation is on while t < this [s]
+P_G0 = 12  # gravity components g_0..g_2 [m/s^2] at P_G0 .. P_G0 + 2
+P_GATE_INDEX = 15  # row of the gate in walls[] (-1: none)
+P_GATE_T0 = 16  # time the gate starts to open [s]
+P_GATE_SPEED = 17  # lift speed [m/s]; <= 0 removes the gate at once
+P_GATE_Y0 = 18  # lower edge of the closed gate [m]
+P_RHO_MAX = 19  # divergence bound on density [kg/m^3]
+P_BOTTOM_Y = 20  # vertical coordinate of the bottom row [m]
+P_BOTTOM_WINDOW = 21  # vertical reach of the bottom-pressure fit [m]
+P_FRICTION = 22  # grain-grain friction coefficient mu_f [-]
+P_WALL_FRICTION = 23  # grain-wall friction coefficient [-]
+P_SLIP_SPEED = 24  # friction regularisation speed [m/s]
+P_FROZEN_DENSITY = 25  # 1: keep rho and p as given (tests, calibration); 0: density summation
+N_PARAMS = 26
+
+# --- walls[] columns -----------------------------------------------------------------
+W_AXIS, W_POS, W_VEL, W_YLOW, W_ACTIVE = 0, 1, 2, 3, 4
+N_WALL_COLS = 5
+
+# --- acc[] (energy bookkeeping, J) --------------------------------------------------
+ACC_DISSIPATION = 0  # work done BY the dissipation forces (<= 0 when they only dissipate)
+ACC_RELAXATION = 1  # kinetic energy removed by relaxation (>= 0)
+ACC_BOUNDARY = 2  # work done by ghost and bottom-particle pressure forces
+ACC_FRICTION = 3  # work done by friction forces (<= 0)
+N_ACC = 4
+
+# --- status[] ------------------------------------------------------------------------
+OK, NONFINITE, OUT_OF_DOMAIN, THROUGH_WALL, DENSITY_BOUND, NONFINITE_FORCE = 0, 1, 2, 3, 4, 5
+STATUS_TEXT = {
+    NONFINITE: "non-finite position or velocity",
+    OUT_OF_DOMAIN: "grain left the domain",
+    THROUGH_WALL: "grain crossed a wall",
+    DENSITY_BOUND: "density beyond the divergence bound",
+    NONFINITE_FORCE: "non-finite density or acceleration",
+}
+
+#: the boundary set's bsrc value for a fixed bottom particle
+BOTTOM = -1
+
+
+@dataclass(frozen=True)
+class StepperSpec:
+    """The structure a stepper is compiled for (everything else is a parameter)."""
+
+    dim: int
+    kernel: int
+    derivative: int
+    pressure: bool
+    gravity: bool
+    dissipation: bool
+    walls: bool
+    bottom: bool
+    gate: bool
+    relaxation: bool
+    friction: bool = False
+    reorder_interval: int = 16
+
+
+@functools.lru_cache(maxsize=None)
+def make_stepper(spec: StepperSpec):
+    """Compile (or load from numba's cache) the time loop for one scene structure."""
+    DIM = spec.dim
+    VERT = spec.dim - 1  # the last axis is vertical (x in 1D, y in 2D, z in 3D)
+    KERNEL = spec.kernel
+    DERIV = spec.derivative
+    PRESSURE = spec.pressure
+    GRAVITY = spec.gravity
+    DISS = spec.dissipation
+    WALLS = spec.walls
+    BOTTOM_ON = spec.bottom
+    BOUNDARY = spec.walls or spec.bottom
+    GATE = spec.gate
+    RELAX = spec.relaxation
+    FRICTION = spec.friction
+    REORDER = spec.reorder_interval
+
+    @njit(cache=True, parallel=True, fastmath=False)
+    def advance(
+        x, v, a, a_diss, a_bnd, rho, p, ids,
+        bx, bv, brho, bp, bsrc, bwall, n_fixed,
+        b_origin, b_count,
+        walls, params, dom_lo, dom_hi,
+        origin, inv_cell, shape, strides, offsets,
+        cell_of, cell_start, order, bcell_of, bcell_start, border,
+        tmp_vec, tmp_sca, tmp_id, bin_acc,
+        clock, acc, status, t_end, max_steps,
+    ):  # fmt: skip
+        n = x.shape[0]
+        h = params[P_H]
+        H = params[P_SUPPORT]
+        H2 = H * H * (1.0 + 2.0 * SUPPORT_TOL)
+        m = params[P_MASS]
+        rho0 = params[P_RHO0]
+        c = params[P_C]
+        c2 = c * c
+        gamma = params[P_GAMMA]
+        mu = params[P_MU]
+        eps_h2 = params[P_EPS] * h * h
+        cu = params[P_CU]
+        d = params[P_D]
+        d_over_h = d / h
+        inv_hd = 1.0 / h**DIM
+        inv_hd1 = 1.0 / h ** (DIM + 1)
+        rho_max = params[P_RHO_MAX]
+        gate = int(params[P_GATE_INDEX])
+        tiny2 = (1e-12 * h) ** 2
+
+        t = clock[0]
+        step = int(clock[1])
+        initialised = clock[2] != 0.0
+        steps_done = 0
+        n_b = n_fixed
+        status[0] = OK
+
+        while True:
+            dt = 0.0
+            if initialised:
+                if steps_done >= max_steps or t >= t_end:
+                    break
+                # ---- CFL step (MODEL.md: dt = C_u d / (c_s + max |u|)) -------------
+                vmax2 = 0.0
+                for i in range(n):
+                    s2 = 0.0
+                    for k in range(DIM):
+                        s2 += v[i, k] * v[i, k]
+                    if s2 > vmax2:
+                        vmax2 = s2
+                dt = cu * d / (c + math.sqrt(vmax2))
+                if t + dt >= t_end * (1.0 - 1e-14) or t + dt >= t_end:
+                    dt = t_end - t
+                # ---- first kick, with the work of each force family ----------------
+                w_diss = 0.0
+                w_bnd = 0.0
+                for i in prange(n):
+                    for k in range(DIM):
+                        vavg = v[i, k] + 0.25 * a[i, k] * dt
+                        if DISS or FRICTION:
+                            w_diss += m * a_diss[i, k] * vavg * 0.5 * dt
+                        if BOUNDARY and PRESSURE:
+                            w_bnd += m * a_bnd[i, k] * vavg * 0.5 * dt
+                        v[i, k] += 0.5 * dt * a[i, k]
+                acc[ACC_DISSIPATION] += w_diss
+                acc[ACC_BOUNDARY] += w_bnd
+                # ---- walls move, gate opens ----------------------------------------
+                t_new = t + dt
+                if WALLS:
+                    for w in range(walls.shape[0]):
+                        walls[w, W_POS] += walls[w, W_VEL] * dt
+                if GATE and gate >= 0 and walls[gate, W_ACTIVE] != 0.0:
+                    if t_new >= params[P_GATE_T0]:
+                        if params[P_GATE_SPEED] <= 0.0:
+                            walls[gate, W_ACTIVE] = 0.0
+                        else:
+                            walls[gate, W_YLOW] = params[P_GATE_Y0] + params[P_GATE_SPEED] * (
+                                t_new - params[P_GATE_T0]
+                            )
+                            if walls[gate, W_YLOW] > dom_hi[VERT]:
+                                walls[gate, W_ACTIVE] = 0.0
+                # ---- drift, with crossing and domain checks ------------------------
+                bad = -1
+                bad_code = OK
+                for i in range(n):
+                    for k in range(DIM):
+                        xo = x[i, k]
+                        x[i, k] = xo + dt * v[i, k]
+                    if WALLS:
+                        for w in range(walls.shape[0]):
+                            if walls[w, W_ACTIVE] == 0.0:
+                                continue
+                            ax = int(walls[w, W_AXIS])
+                            xo = x[i, ax] - dt * v[i, ax]
+                            # the wall moved by W_VEL*dt during this step
+                            po = walls[w, W_POS] - walls[w, W_VEL] * dt
+                            pn = walls[w, W_POS]
+                            if x[i, VERT] >= walls[w, W_YLOW] and (xo - po) * (x[i, ax] - pn) < 0.0:
+                                if bad < 0:
+                                    bad = i
+                                    bad_code = THROUGH_WALL
+                    for k in range(DIM):
+                        xk = x[i, k]
+                        if not (xk == xk) or not (v[i, k] == v[i, k]) or abs(xk) > 1e300:
+                            if bad < 0 or bad_code != NONFINITE:
+                                bad = i
+                                bad_code = NONFINITE
+                        elif xk < dom_lo[k] or xk > dom_hi[k]:
+                            if bad < 0:
+                                bad = i
+                                bad_code = OUT_OF_DOMAIN
+                t = t_new
+                if bad >= 0:
+                    status[0] = bad_code
+                    status[1] = step + 1
+                    status[2] = ids[bad]
+                    clock[0] = t
+                    clock[1] = step + 1
+                    return bad_code
+
+            # ================= force evaluation at the new positions =================
+            # ---- bin the grains; every REORDER steps, permute them into cell order --
+            build_cell_list(x, n, origin, inv_cell, shape, strides, cell_of, cell_start, order)
+            if step % REORDER == 0:
+                for s in prange(n):
+                    j = order[s]
+                    for k in range(DIM):
+                        tmp_vec[s, k] = x[j, k]
+                for s in prange(n):
+                    for k in range(DIM):
+                        x[s, k] = tmp_vec[s, k]
+                for s in prange(n):
+                    j = order[s]
+                    for k in range(DIM):
+                        tmp_vec[s, k] = v[j, k]
+                for s in prange(n):
+                    for k in range(DIM):
+                        v[s, k] = tmp_vec[s, k]
+                for s in range(n):
+                    tmp_id[s] = ids[order[s]]
+                for s in range(n):
+                    ids[s] = tmp_id[s]
+                    tmp_id[s] = cell_of[order[s]]
+                for s in range(n):
+                    cell_of[s] = tmp_id[s]
+                    order[s] = s
+            # ---- mirror ghosts of grains within H of an active wall ---------------
+            n_b = n_fixed
+            if WALLS:
+                for i in range(n):
+                    for w in range(walls.shape[0]):
+                        if walls[w, W_ACTIVE] == 0.0:
+                            continue
+                        ax = int(walls[w, W_AXIS])
+                        pos = walls[w, W_POS]
+                        if abs(x[i, ax] - pos) <= H and x[i, VERT] >= walls[w, W_YLOW]:
+                            for k in range(DIM):
+                                bx[n_b, k] = x[i, k]
+                                bv[n_b, k] = v[i, k]
+                            bx[n_b, ax] = 2.0 * pos - x[i, ax]
+                            bv[n_b, ax] = 2.0 * walls[w, W_VEL] - v[i, ax]
+                            bsrc[n_b] = i
+                            bwall[n_b] = w
+                            n_b += 1
+            if BOUNDARY:
+                build_cell_list(bx, n_b, origin, inv_cell, shape, strides, bcell_of, bcell_start, border)
+
+            # ---- density (10) and pressure (5) ----------------------------------
+            if PRESSURE and params[P_FROZEN_DENSITY] == 0.0:
+                for i in prange(n):
+                    ci = cell_of[i]
+                    s_w = 0.0
+                    for o in range(offsets.shape[0]):
+                        cc = ci + offsets[o]
+                        for s in range(cell_start[cc], cell_start[cc + 1]):
+                            j = order[s]
+                            r2 = 0.0
+                            for k in range(DIM):
+                                dx = x[i, k] - x[j, k]
+                                r2 += dx * dx
+                            if r2 <= H2:
+                                s_w += kernel_f(KERNEL, DIM, math.sqrt(r2) / h)
+                        if BOUNDARY:
+                            for s in range(bcell_start[cc], bcell_start[cc + 1]):
+                                j = border[s]
+                                r2 = 0.0
+                                for k in range(DIM):
+                                    dx = x[i, k] - bx[j, k]
+                                    r2 += dx * dx
+                                if r2 <= H2:
+                                    s_w += kernel_f(KERNEL, DIM, math.sqrt(r2) / h)
+                    rho[i] = m * s_w * inv_hd
+                    p[i] = pressure(rho[i], rho0, c2, gamma)
+            if PRESSURE:
+                # ---- bottom particles: pressure extrapolated from the grains above --
+                if BOTTOM_ON:
+                    extrapolate_bottom_pressure(
+                        x, p, n, b_origin, b_count, d, params[P_BOTTOM_Y],
+                        params[P_BOTTOM_WINDOW], bin_acc, bp, n_fixed,
+                    )  # fmt: skip
+                    for k in range(n_fixed):
+                        brho[k] = density_from_pressure(bp[k], rho0, c2, gamma)
+                for k in range(n_fixed, n_b):
+                    brho[k] = rho[bsrc[k]]
+                    bp[k] = p[bsrc[k]]
+
+            # ---- accelerations (11) ---------------------------------------------
+            for i in prange(n):
+                ci = cell_of[i]
+                ai0 = 0.0
+                ai1 = 0.0
+                ai2 = 0.0
+                di0 = 0.0
+                di1 = 0.0
+                di2 = 0.0
+                bi0 = 0.0
+                bi1 = 0.0
+                bi2 = 0.0
+                if PRESSURE:
+                    rhoi = rho[i]
+                    pi_r = p[i] / rhoi
+                    for o in range(offsets.shape[0]):
+                        cc = ci + offsets[o]
+                        for s in range(cell_start[cc], cell_start[cc + 1]):
+                            j = order[s]
+                            if j == i:
+                                continue
+                            e0 = x[i, 0] - x[j, 0]
+                            e1 = x[i, 1] - x[j, 1] if DIM > 1 else 0.0
+                            e2 = x[i, 2] - x[j, 2] if DIM > 2 else 0.0
+                            r2 = e0 * e0 + e1 * e1 + e2 * e2
+                            if r2 > H2:
+                                continue
+                            if r2 <= tiny2:
+                                # coincident grains: an antisymmetric direction by id
+                                r = 0.0
+                                e0 = 1.0 if ids[i] > ids[j] else -1.0
+                                e1 = 0.0
+                                e2 = 0.0
+                            else:
+                                r = math.sqrt(r2)
+                                e0 /= r
+                                e1 /= r
+                                e2 /= r
+                            dwdr = kernel_df(KERNEL, DERIV, DIM, r / h, d_over_h) * inv_hd1
+                            rhoj = rho[j]
+                            f = (pi_r + p[j] / rhoj) / rhoj
+                            fd = 0.0
+                            if DISS:
+                                vdx = (v[i, 0] - v[j, 0]) * e0
+                                if DIM > 1:
+                                    vdx += (v[i, 1] - v[j, 1]) * e1
+                                if DIM > 2:
+                                    vdx += (v[i, 2] - v[j, 2]) * e2
+                                vdx *= r
+                                if vdx < 0.0:
+                                    fd = -mu * h * c * vdx / (0.5 * (rhoi + rhoj) * (r2 + eps_h2))
+                            g_ = -m * dwdr
+                            ai0 += g_ * f * e0
+                            ai1 += g_ * f * e1
+                            ai2 += g_ * f * e2
+                            if DISS:
+                                di0 += g_ * fd * e0
+                                di1 += g_ * fd * e1
+                                di2 += g_ * fd * e2
+                        if BOUNDARY:
+                            for s in range(bcell_start[cc], bcell_start[cc + 1]):
+                                j = border[s]
+                                e0 = x[i, 0] - bx[j, 0]
+                                e1 = x[i, 1] - bx[j, 1] if DIM > 1 else 0.0
+                                e2 = x[i, 2] - bx[j, 2] if DIM > 2 else 0.0
+                                r2 = e0 * e0 + e1 * e1 + e2 * e2
+                                if r2 > H2:
+                                    continue
+                                if r2 <= tiny2:
+                                    # a grain on a wall (its ghost on it) or on a bottom
+                                    # particle: push it into the domain
+                                    r = 0.0
+                                    e0 = 0.0
+                                    e1 = 0.0
+                                    e2 = 0.0
+                                    if bsrc[j] == BOTTOM:
+                                        if VERT == 0:
+                                            e0 = 1.0
+                                        elif VERT == 1:
+                                            e1 = 1.0
+                                        else:
+                                            e2 = 1.0
+                                    else:
+                                        ax = int(walls[bwall[j], W_AXIS])
+                                        mid = 0.5 * (dom_lo[ax] + dom_hi[ax])
+                                        sgn = 1.0 if mid > walls[bwall[j], W_POS] else -1.0
+                                        if ax == 0:
+                                            e0 = sgn
+                                        elif ax == 1:
+                                            e1 = sgn
+                                        else:
+                                            e2 = sgn
+                                else:
+                                    r = math.sqrt(r2)
+                                    e0 /= r
+                                    e1 /= r
+                                    e2 /= r
+                                dwdr = kernel_df(KERNEL, DERIV, DIM, r / h, d_over_h) * inv_hd1
+                                rhoj = brho[j]
+                                f = (pi_r + bp[j] / rhoj) / rhoj
+                                fd = 0.0
+                                if DISS:
+                                    vdx = (v[i, 0] - bv[j, 0]) * e0
+                                    if DIM > 1:
+                                        vdx += (v[i, 1] - bv[j, 1]) * e1
+                                    if DIM > 2:
+                                        vdx += (v[i, 2] - bv[j, 2]) * e2
+                                    vdx *= r
+                                    if vdx < 0.0:
+                                        fd = -mu * h * c * vdx / (0.5 * (rhoi + rhoj) * (r2 + eps_h2))
+                                g_ = -m * dwdr
+                                bi0 += g_ * f * e0
+                                bi1 += g_ * f * e1
+                                bi2 += g_ * f * e2
+                                if DISS:
+                                    di0 += g_ * fd * e0
+                                    di1 += g_ * fd * e1
+                                    di2 += g_ * fd * e2
+                a[i, 0] = ai0 + bi0 + di0
+                if DIM > 1:
+                    a[i, 1] = ai1 + bi1 + di1
+                if DIM > 2:
+                    a[i, 2] = ai2 + bi2 + di2
+                if DISS:
+                    a_diss[i, 0] = di0
+                    if DIM > 1:
+                        a_diss[i, 1] = di1
+                    if DIM > 2:
+                        a_diss[i, 2] = di2
+                if BOUNDARY and PRESSURE:
+                    a_bnd[i, 0] = bi0
+                    if DIM > 1:
+                        a_bnd[i, 1] = bi1
+                    if DIM > 2:
+                        a_bnd[i, 2] = bi2
+                if GRAVITY:
+                    for k in range(DIM):
+                        a[i, k] += params[P_G0 + k]
+
+            # ---- divergence checks on the new forces ----------------------------
+            bad = -1
+            bad_code = OK
+            for i in range(n):
+                if PRESSURE:
+                    if not (rho[i] == rho[i]):
+                        bad = i
+                        bad_code = NONFINITE_FORCE
+                        break
+                    if rho[i] > rho_max:
+                        bad = i
+                        bad_code = DENSITY_BOUND
+                        break
+                for k in range(DIM):
+                    if not (a[i, k] == a[i, k]) or abs(a[i, k]) > 1e300:
+                        bad = i
+                        bad_code = NONFINITE_FORCE
+                if bad >= 0:
+                    break
+            if bad >= 0:
+                status[0] = bad_code
+                status[1] = step + (1 if initialised else 0)
+                status[2] = ids[bad]
+                clock[0] = t
+                clock[1] = step + (1 if initialised else 0)
+                return bad_code
+
+            if not initialised:
+                initialised = True
+                clock[2] = 1.0
+                continue
+
+            # ---- second kick ----------------------------------------------------
+            w_diss = 0.0
+            w_bnd = 0.0
+            for i in prange(n):
+                for k in range(DIM):
+                    vavg = v[i, k] + 0.25 * a[i, k] * dt
+                    if DISS or FRICTION:
+                        w_diss += m * a_diss[i, k] * vavg * 0.5 * dt
+                    if BOUNDARY and PRESSURE:
+                        w_bnd += m * a_bnd[i, k] * vavg * 0.5 * dt
+                    v[i, k] += 0.5 * dt * a[i, k]
+            acc[ACC_DISSIPATION] += w_diss
+            acc[ACC_BOUNDARY] += w_bnd
+            # ---- relaxation (dynamic relaxation for settling phases) ------------
+            if RELAX:
+                if t <= params[P_RELAX_UNTIL]:
+                    fac = math.exp(-params[P_RELAX_RATE] * dt)
+                    removed = 0.0
+                    for i in prange(n):
+                        for k in range(DIM):
+                            removed += 0.5 * m * v[i, k] * v[i, k] * (1.0 - fac * fac)
+                            v[i, k] *= fac
+                    acc[ACC_RELAXATION] += removed
+            step += 1
+            steps_done += 1
+
+        clock[0] = t
+        clock[1] = step
+        status[3] = n_b
+        return OK
+
+    return advance
+
+
+@njit(cache=True)
+def extrapolate_bottom_pressure(x, p, n, b_origin, b_count, d, y_b, window, bin_acc, bp, n_fixed):
+    """Pressure of the fixed bottom particles: a linear fit p(y) over the grains above.
+
+    For each bottom particle, the grains within 0.75 d of it along every horizontal axis
+    and 0 < y - y_b <= ``window`` above it (about two hexagonal layers) give a least
+    squares line p = a + b (y - y_b); the bottom particle takes a (the line at its own
+    height), cut at 0. With grains at one height only it takes their mean; with none, 0.
+    Bottom particles lie on a regular lattice of spacing d starting at ``b_origin``.
+    """
+    dim = x.shape[1]
+    vert = dim - 1
+    for b in range(n_fixed):
+        for q in range(5):
+            bin_acc[b, q] = 0.0
+    for i in range(n):
+        yi = x[i, vert] - y_b
+        if yi <= 0.0 or yi > window:
+            continue
+        # the (up to 2 per axis) bottom particles within 0.75 d horizontally
+        lo0 = 0
+        hi0 = 0
+        lo1 = 0
+        hi1 = 0
+        if dim >= 2:
+            f = (x[i, 0] - b_origin[0]) / d
+            lo0 = max(0, int(math.ceil(f - 0.75)))
+            hi0 = min(b_count[0] - 1, int(math.floor(f + 0.75)))
+        if dim == 3:
+            f = (x[i, 1] - b_origin[1]) / d
+            lo1 = max(0, int(math.ceil(f - 0.75)))
+            hi1 = min(b_count[1] - 1, int(math.floor(f + 0.75)))
+        for b0 in range(lo0, hi0 + 1):
+            for b1 in range(lo1, hi1 + 1):
+                b = b0 + b1 * (b_count[0] if dim == 3 else 1)
+                if b >= n_fixed:
+                    continue
+                bin_acc[b, 0] += 1.0
+                bin_acc[b, 1] += yi
+                bin_acc[b, 2] += yi * yi
+                bin_acc[b, 3] += p[i]
+                bin_acc[b, 4] += yi * p[i]
+    for b in range(n_fixed):
+        nn = bin_acc[b, 0]
+        if nn == 0.0:
+            bp[b] = 0.0
+            continue
+        sy = bin_acc[b, 1]
+        syy = bin_acc[b, 2]
+        sp = bin_acc[b, 3]
+        syp = bin_acc[b, 4]
+        den = nn * syy - sy * sy
+        if nn >= 2.0 and den > 1e-6 * d * d * nn * nn:
+            slope = (nn * syp - sy * sp) / den
+            val = (sp - slope * sy) / nn
+        else:
+            val = sp / nn
+        bp[b] = val if val > 0.0 else 0.0
+
+
+_ = (COMPOSITE, DERIV_COMPOSITE, cell_index)

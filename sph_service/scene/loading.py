@@ -1,0 +1,141 @@
+"""Loading scenes: shipped names, files or dicts, with ``key=value`` overrides."""
+
+from __future__ import annotations
+
+import copy
+import math
+import os
+import tomllib
+from pathlib import Path
+
+import tomli_w
+from pydantic import ValidationError
+
+from .schema import Scene
+
+#: scene files larger than this are refused before parsing [bytes]
+MAX_SCENE_BYTES = 256 * 1024
+
+
+class SceneError(ValueError):
+    """A scene that cannot be run; the message names the field and the reason."""
+
+
+def configs_dir() -> Path:
+    """Where the shipped scenes live: $SPH_CONFIGS_DIR or the repository's configs/."""
+    env = os.environ.get("SPH_CONFIGS_DIR")
+    if env:
+        return Path(env)
+    return Path(__file__).resolve().parents[2] / "configs"
+
+
+def list_shipped_scenes() -> list[str]:
+    d = configs_dir()
+    return sorted(p.stem for p in d.glob("*.toml")) if d.is_dir() else []
+
+
+def _parse_value(text: str):
+    """A TOML value (number, bool, array, quoted string); bare words are strings."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def apply_overrides(data: dict, overrides) -> dict:
+    """Apply ``key.path=value`` overrides (strings, or a dict of path -> value)."""
+    data = copy.deepcopy(data)
+    items = overrides.items() if isinstance(overrides, dict) else [_split(o) for o in overrides]
+    for key, value in items:
+        if isinstance(value, str) and not isinstance(overrides, dict):
+            value = _parse_value(value)
+        parts = key.split(".")
+        if not all(parts) or len(parts) > 4:
+            raise SceneError(f"{key}: not a valid override path")
+        node = data
+        for part in parts[:-1]:
+            nxt = node.get(part)
+            if nxt is None:
+                nxt = node[part] = {}
+            if not isinstance(nxt, dict):
+                raise SceneError(f"{key}: {part!r} is not a table")
+            node = nxt
+        node[parts[-1]] = value
+    return data
+
+
+def _split(item: str):
+    if "=" not in item:
+        raise SceneError(f"override {item!r}: expected key=value")
+    k, v = item.split("=", 1)
+    return k.strip(), v.strip()
+
+
+def _format_errors(exc: ValidationError) -> str:
+    lines = []
+    for err in exc.errors():
+        loc = ".".join(str(p) for p in err["loc"])
+        msg = err["msg"]
+        if msg.startswith("Value error, "):
+            msg = msg[len("Value error, ") :]
+        inp = err.get("input")
+        shown = ""
+        if not isinstance(inp, dict | list) and inp is not None:
+            s = repr(inp)
+            shown = f" (got {s[:60]})"
+        lines.append(f"{loc}: {msg}{shown}" if loc else f"{msg}{shown}")
+    return "; ".join(lines)
+
+
+def load_scene(source, overrides=()) -> Scene:
+    """Load and validate a scene.
+
+    source: a shipped scene name (``paper_collapse``), a path to a TOML file, or a dict.
+    overrides: ``["material.sound_speed=30", ...]`` or ``{"material.sound_speed": 30.0}``.
+    Raises SceneError naming the field path and the reason.
+    """
+    if isinstance(source, dict):
+        data = source
+    else:
+        src = str(source)
+        path = Path(src)
+        if not (src.endswith(".toml") or os.sep in src):
+            if src not in list_shipped_scenes():
+                raise SceneError(f"scene: unknown shipped scene {src!r} (shipped: {', '.join(list_shipped_scenes())})")
+            path = configs_dir() / f"{src}.toml"
+        if not path.is_file():
+            raise SceneError(f"scene: no such file {src!r}")
+        if path.stat().st_size > MAX_SCENE_BYTES:
+            raise SceneError(f"scene: file larger than {MAX_SCENE_BYTES} bytes")
+        try:
+            data = tomllib.loads(path.read_text())
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+            raise SceneError(f"scene: {path.name} is not valid TOML: {exc}") from None
+    if not isinstance(data, dict):
+        raise SceneError("scene: must be a table")
+    data = apply_overrides(data, overrides) if overrides else data
+    _reject_nonfinite(data, "")
+    try:
+        return Scene.model_validate(data)
+    except ValidationError as exc:
+        raise SceneError(_format_errors(exc)) from None
+
+
+def _reject_nonfinite(node, path):
+    if isinstance(node, dict):
+        for k, v in node.items():
+            _reject_nonfinite(v, f"{path}.{k}" if path else str(k))
+    elif isinstance(node, list):
+        for i, v in enumerate(node):
+            _reject_nonfinite(v, f"{path}.{i}")
+    elif isinstance(node, float) and not math.isfinite(node):
+        raise SceneError(f"{path}: must be a finite number (got {node})")
+
+
+def scene_to_dict(scene: Scene) -> dict:
+    return scene.model_dump(mode="json", exclude_none=True)
+
+
+def scene_to_toml(scene: Scene) -> str:
+    """The resolved scene (defaults filled in) as TOML text."""
+    return tomli_w.dumps(scene_to_dict(scene))
