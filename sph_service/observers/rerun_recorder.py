@@ -1,0 +1,201 @@
+"""Record a run to a rerun .rrd file.
+
+Timelines: ``sim_time`` (duration, simulated seconds) and ``step`` (sequence).
+Entities (see docs/recordings.md):
+
+- ``particles``: Points2D (D = 1 with y = 0, D = 2) or Points3D (D = 3), radius d/2,
+  coloured by pressure through a fixed viridis table (:data:`VIRIDIS`), normalised by
+  ``pressure_max`` if given, else by the running maximum of the pressure seen so far
+  (colours never rescale backwards). The raw per-grain values ride on the same row as
+  AnyValues components ``pressure``, ``density``, ``speed`` (float32), ``id`` (int32)
+  and ``vx``[, ``vy``[, ``vz``]] (float32) when ``record_velocities``.
+- ``bottom`` (static): the fixed bottom particles, grey.
+- ``walls``: LineStrips2D/3D plus an AnyValues ``walls`` JSON text, logged at the
+  start and again whenever Frame.walls changes (so the removed gate disappears).
+- ``scalars/<name>``: Scalars, one per key of Frame.scalars.
+- ``log``: TextLog. ``run/info`` and ``run/scene`` (static TextDocuments: the RunInfo
+  as JSON and the resolved scene TOML); ``run/end``: TextDocument JSON written by on_end.
+
+Rerun references contiguous float32 arrays at log time and encodes them later, so
+every array handed to it here is a fresh copy.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+import rerun as rr
+
+from sph_service.engine.observer import Frame, RunInfo, Wall
+from sph_service.observers._common import (
+    FlushingRecorder,
+    canonical_level,
+    padded,
+    run_info_to_dict,
+    speed,
+    wall_polylines,
+    wall_to_dict,
+)
+
+# matplotlib's viridis sampled at 0, 1/8, ..., 1; colours interpolate linearly between.
+VIRIDIS = np.array(
+    [
+        [0.267004, 0.004874, 0.329415],
+        [0.278826, 0.175490, 0.483397],
+        [0.229739, 0.322361, 0.545706],
+        [0.172719, 0.448791, 0.557885],
+        [0.127568, 0.566949, 0.550556],
+        [0.157851, 0.683765, 0.501686],
+        [0.369214, 0.788888, 0.382914],
+        [0.678489, 0.863742, 0.189503],
+        [0.993248, 0.906157, 0.143936],
+    ]
+)
+_RERUN_LEVEL = {"UNKNOWN": "INFO", "DEBUG": "DEBUG", "INFO": "INFO", "WARNING": "WARN",
+                "ERROR": "ERROR", "FATAL": "CRITICAL"}
+BOTTOM_COLOR = (128, 128, 128)
+WALL_COLOR = (200, 60, 60)
+
+
+def pressure_colors(pressure: np.ndarray, p_max: float) -> np.ndarray:
+    """(N, 3) uint8 viridis colours of clip(p / p_max, 0, 1); all the low end if p_max <= 0."""
+    x = np.zeros(len(pressure)) if p_max <= 0 else np.clip(pressure / p_max, 0.0, 1.0)
+    x = np.nan_to_num(x, nan=0.0)
+    grid = np.linspace(0.0, 1.0, len(VIRIDIS))
+    rgb = np.stack([np.interp(x, grid, VIRIDIS[:, c]) for c in range(3)], axis=1)
+    return np.round(rgb * 255).astype(np.uint8)
+
+
+def _copy(a, dtype) -> np.ndarray:
+    return np.array(a, dtype=dtype, copy=True)
+
+
+class RerunRecorder(FlushingRecorder):
+    """Observer writing one run to ``path`` (.rrd) through its own RecordingStream.
+
+    recording_id: defaults to the run id given in on_start.
+    flush_interval_s: wall-clock seconds between blocking flushes at most (checked on
+    each observer call); 0 flushes on every call.
+    pressure_max: fixed colour scale [Pa]; None uses the running maximum.
+    Not thread-safe: rerun's timeline cursor is per thread, call from one thread.
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike,
+        application_id: str = "sph-service",
+        recording_id: str | None = None,
+        flush_interval_s: float = 1.0,
+        *,
+        pressure_max: float | None = None,
+        record_velocities: bool = True,
+    ):
+        super().__init__(flush_interval_s)
+        self.path = os.fspath(path)
+        self.application_id = application_id
+        self.recording_id = recording_id
+        self._fixed_p_max = pressure_max
+        self._p_max = 0.0
+        self.record_velocities = bool(record_velocities)
+        self._rec: rr.RecordingStream | None = None
+        self._info: RunInfo | None = None
+        self._walls: tuple[Wall, ...] | None = None
+
+    # -- Observer --------------------------------------------------------------------
+
+    def on_start(self, info: RunInfo) -> None:
+        if self._started:
+            raise RuntimeError("RerunRecorder.on_start called twice")
+        self._info = info
+        rid = self.recording_id or info.run_id
+        rec = rr.RecordingStream(self.application_id, recording_id=rid)
+        rec.save(self.path)
+        self._rec = rec
+        self._started = True
+        info_json = json.dumps(run_info_to_dict(info))
+        rec.log("run/info", rr.TextDocument(info_json, media_type="application/json"), static=True)
+        rec.log("run/scene", rr.TextDocument(info.scene_toml, media_type="text/plain"), static=True)
+        if info.dim == 3:
+            rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Y_UP, static=True)
+        bottom = np.asarray(info.bottom_positions, dtype=np.float32).reshape(-1, info.dim)
+        rec.log("bottom", self._points(bottom, colors=BOTTOM_COLOR), static=True)
+        self._set_time(0.0, 0)
+        self._log_walls(tuple(info.walls))
+        self.flush()
+
+    def on_frame(self, frame: Frame) -> None:
+        self._require_started()
+        rec = self._rec
+        self._set_time(frame.time, frame.step)
+        pressure = _copy(frame.pressure, np.float32)
+        if self._fixed_p_max is None:
+            self._p_max = max(self._p_max, float(np.nanmax(pressure, initial=0.0)))
+        p_max = self._p_max if self._fixed_p_max is None else self._fixed_p_max
+        values = {
+            "pressure": pressure,
+            "density": _copy(frame.density, np.float32),
+            "speed": speed(frame.velocities),
+            "id": _copy(frame.ids, np.int32),
+        }
+        if self.record_velocities:
+            v = np.asarray(frame.velocities, np.float32).reshape(len(pressure), -1)
+            for i, name in enumerate(("vx", "vy", "vz")[: v.shape[1]]):
+                values[name] = _copy(v[:, i], np.float32)
+        rec.log(
+            "particles",
+            self._points(frame.positions, colors=pressure_colors(pressure, p_max)),
+            rr.AnyValues(**values),
+        )
+        for name, value in frame.scalars.items():
+            rec.log(f"scalars/{name}", rr.Scalars(float(value)))
+        if tuple(frame.walls) != self._walls:
+            self._log_walls(tuple(frame.walls))
+        self._frames_written += 1
+        self._maybe_flush()
+
+    def on_log(self, time: float, level: str, message: str) -> None:
+        self._require_started()
+        rec = self._rec
+        rec.set_time("sim_time", duration=float(time))
+        rec.log("log", rr.TextLog(str(message), level=_RERUN_LEVEL[canonical_level(level)]))
+        self._maybe_flush()
+
+    def on_end(self, status: str, metrics: dict) -> None:
+        self._require_started()
+        rec = self._rec
+        end = json.dumps({"status": str(status), "metrics": metrics}, default=str)
+        rec.log("log", rr.TextLog(f"run ended: {status}", level="INFO"))
+        rec.log("run/end", rr.TextDocument(end, media_type="application/json"))
+        self.close()
+
+    # -- file ------------------------------------------------------------------------
+
+    def _write_out(self) -> None:
+        self._rec.flush()  # blocks until the batcher and the file sink have written
+
+    def _finish(self) -> None:
+        self._rec.flush()
+        self._rec.disconnect()  # writes the footer and closes the file
+
+    # -- helpers ---------------------------------------------------------------------
+
+    def _set_time(self, t: float, step: int) -> None:
+        self._rec.set_time("sim_time", duration=float(t))
+        self._rec.set_time("step", sequence=int(step))
+
+    def _points(self, positions: np.ndarray, colors):
+        """Points2D (D <= 2; D = 1 drawn at y = 0) or Points3D, radius d/2, on a copy."""
+        dim = self._info.dim
+        radius = 0.5 * float(self._info.grain_diameter)
+        if dim == 3:
+            return rr.Points3D(padded(positions, 3), radii=radius, colors=colors)
+        return rr.Points2D(padded(positions, 2), radii=radius, colors=colors)
+
+    def _log_walls(self, walls: tuple[Wall, ...]) -> None:
+        info = self._info
+        lines = wall_polylines(walls, info.dim, info.domain_min, info.domain_max)
+        strips = rr.LineStrips3D(lines, colors=WALL_COLOR) if info.dim == 3 else rr.LineStrips2D(lines, colors=WALL_COLOR)
+        self._rec.log("walls", strips, rr.AnyValues(walls=json.dumps([wall_to_dict(w) for w in walls])))
+        self._walls = walls
