@@ -1,0 +1,290 @@
+"""The service's zenoh protocol, client side: keys, bodies, errors and the zenoh config.
+
+Shared by the service (``sph_service.service``) and by every client, so that both
+spell the keys and the bodies the same way. The protocol itself is specified in
+docs/protocol.md; this module is one implementation of it and imports nothing else
+from this package.
+
+    keys = Keys("sph")
+    with zenoh.open(zenoh_config(mode="client", connect=[DEFAULT_ENDPOINT])) as session:
+        client = Client(session, keys)
+        run_id = client.submit("paper_collapse", overrides={"end_time": 0.1})["run_id"]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import re
+import threading
+from typing import Any, Iterable
+
+import zenoh
+
+PROTOCOL_VERSION = 1
+DEFAULT_PREFIX = "sph"
+DEFAULT_PORT = 7447
+DEFAULT_ENDPOINT = f"tcp/127.0.0.1:{DEFAULT_PORT}"
+#: request bodies larger than this are refused [bytes]
+MAX_REQUEST_BYTES = 256 * 1024
+
+RUN_STATES = ("queued", "running", "done", "failed", "cancelled", "interrupted")
+FINAL_STATES = frozenset({"done", "failed", "cancelled", "interrupted"})
+
+#: a run id as the service makes them: UTC date-time of submission and 6 random hex digits
+RUN_ID_PATTERN = re.compile(r"^[0-9]{8}T[0-9]{6}-[0-9a-f]{6}$")
+_PREFIX_CHUNK = re.compile(r"^[A-Za-z0-9_\-.]+$")
+
+# error codes of reply_err bodies (docs/protocol.md, "Errors")
+BAD_REQUEST = "bad_request"
+UNSUPPORTED_PROTOCOL = "unsupported_protocol"
+INVALID_SCENE = "invalid_scene"
+NOT_FOUND = "not_found"
+QUEUE_FULL = "queue_full"
+SHUTTING_DOWN = "shutting_down"
+WILDCARD = "wildcard_refused"
+UNAVAILABLE = "unavailable"
+INTERNAL = "internal"
+
+
+class ProtocolError(Exception):
+    """An error reply: ``error`` (a code above), ``reason`` (text), ``field`` (optional,
+    the request or scene field at fault, dotted: ``material.sound_speed``)."""
+
+    def __init__(self, error: str, reason: str, field: str | None = None):
+        super().__init__(f"{error}: {field + ': ' if field else ''}{reason}")
+        self.error = error
+        self.reason = reason
+        self.field = field
+
+    def to_body(self) -> dict:
+        body = {"protocol": PROTOCOL_VERSION, "error": self.error, "reason": self.reason}
+        if self.field:
+            body["field"] = self.field
+        return body
+
+    @classmethod
+    def from_body(cls, body: dict) -> "ProtocolError":
+        return cls(str(body.get("error", INTERNAL)), str(body.get("reason", "")), body.get("field"))
+
+
+class NoReply(ProtocolError):
+    """No queryable answered: no service is reachable under this prefix, or it timed out."""
+
+    def __init__(self, key: str, reason: str = "no service answered"):
+        super().__init__(UNAVAILABLE, f"{key}: {reason}")
+
+
+def validate_prefix(prefix: str) -> str:
+    """A key prefix: one or more '/'-separated chunks of letters, digits, ``_ - .``."""
+    chunks = prefix.split("/")
+    if not prefix or not all(_PREFIX_CHUNK.match(c) for c in chunks):
+        raise ValueError(f"prefix {prefix!r}: chunks of letters, digits, '_', '-' or '.' separated by '/'")
+    return prefix
+
+
+class Keys:
+    """Key expressions of one service, all under ``prefix`` (docs/protocol.md, "Keys")."""
+
+    def __init__(self, prefix: str = DEFAULT_PREFIX):
+        self.prefix = validate_prefix(prefix)
+        p = self.prefix
+        self.alive = f"{p}/service/alive"
+        self.info = f"{p}/service/info"
+        self.submit = f"{p}/service/submit"
+        self.runs = f"{p}/service/runs"
+        self.check_hydrostatic = f"{p}/service/check/hydrostatic"
+
+    def run(self, run_id: str, leaf: str) -> str:
+        """``<prefix>/runs/<run_id>/<leaf>``; leaf is status, cancel, results, state or scalars.
+        ``run_id="*"`` gives the pattern matching every run."""
+        return f"{self.prefix}/runs/{run_id}/{leaf}"
+
+    def parse_run(self, key: str) -> tuple[str, str] | None:
+        """(run_id, leaf) of a concrete run key; None for anything else (wildcards included)."""
+        head = f"{self.prefix}/runs/"
+        if not key.startswith(head):
+            return None
+        rest = key[len(head):].split("/")
+        if len(rest) != 2 or not RUN_ID_PATTERN.match(rest[0]):
+            return None
+        return rest[0], rest[1]
+
+
+# -- bodies -------------------------------------------------------------------------
+
+
+def json_safe(obj: Any) -> Any:
+    """``obj`` with numpy scalars and arrays turned into Python numbers and lists, and
+    NaN and infinities into None (JSON has no spelling for them)."""
+    if isinstance(obj, dict):
+        return {str(k): json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    if hasattr(obj, "tolist") and not isinstance(obj, (str, bytes)):
+        return json_safe(obj.tolist())
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if obj is None or isinstance(obj, (bool, int, str)):
+        return obj
+    return str(obj)
+
+
+def encode_body(body: dict) -> bytes:
+    """A request or reply body as UTF-8 JSON, with ``"protocol": 1`` set."""
+    return json.dumps({"protocol": PROTOCOL_VERSION, **json_safe(body)}, allow_nan=False).encode()
+
+
+def decode_body(payload: bytes | bytearray | None) -> dict:
+    """Parse a request body; an absent or empty payload is ``{}``.
+
+    Raises ProtocolError: too large, not a JSON object, or another protocol version.
+    """
+    if not payload:
+        return {}
+    if len(payload) > MAX_REQUEST_BYTES:
+        raise ProtocolError(BAD_REQUEST, f"body larger than {MAX_REQUEST_BYTES} bytes")
+    try:
+        body = json.loads(bytes(payload).decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ProtocolError(BAD_REQUEST, f"body is not UTF-8 JSON: {exc}") from None
+    if not isinstance(body, dict):
+        raise ProtocolError(BAD_REQUEST, "body must be a JSON object")
+    version = body.get("protocol", PROTOCOL_VERSION)
+    if version != PROTOCOL_VERSION:
+        raise ProtocolError(UNSUPPORTED_PROTOCOL, f"this service speaks protocol {PROTOCOL_VERSION}, "
+                            f"the request says {version!r}", field="protocol")
+    return body
+
+
+# -- zenoh configuration ------------------------------------------------------------
+
+
+def zenoh_config(
+    *,
+    mode: str = "peer",
+    listen: Iterable[str] | None = None,
+    connect: Iterable[str] | None = None,
+    config_file: str | None = None,
+) -> zenoh.Config:
+    """The zenoh configuration used by the service and its clients.
+
+    Without ``config_file``: ``mode``, multicast scouting off, and exactly the
+    ``listen`` and ``connect`` endpoints given (none listed: none). With a file: the
+    file as is, with ``listen``/``connect`` overriding its endpoints when given.
+    """
+    conf = zenoh.Config.from_file(config_file) if config_file else zenoh.Config()
+    if not config_file:
+        conf.insert_json5("mode", json.dumps(mode))
+        conf.insert_json5("scouting/multicast/enabled", "false")
+    if listen is not None or not config_file:
+        conf.insert_json5("listen/endpoints", json.dumps(list(listen or [])))
+    if connect is not None or not config_file:
+        conf.insert_json5("connect/endpoints", json.dumps(list(connect or [])))
+    return conf
+
+
+def add_zenoh_arguments(parser: argparse.ArgumentParser, *, server: bool) -> None:
+    """--listen / --connect / --zenoh-config / --prefix, as both the service and clients
+    take them. A server listens on DEFAULT_ENDPOINT unless told otherwise; a client
+    connects to it."""
+    g = parser.add_argument_group("zenoh")
+    default = f" (default {DEFAULT_ENDPOINT})"
+    g.add_argument("--listen", action="append", metavar="ENDPOINT",
+                   help="endpoint to listen on, repeatable" + (default if server else ""))
+    g.add_argument("--connect", action="append", metavar="ENDPOINT",
+                   help="endpoint to connect to, repeatable" + ("" if server else default))
+    g.add_argument("--zenoh-config", metavar="FILE", help="zenoh JSON5 configuration file")
+    g.add_argument("--prefix", default=DEFAULT_PREFIX, help=f"key prefix (default {DEFAULT_PREFIX!r})")
+
+
+def config_from_args(args: argparse.Namespace, *, server: bool) -> zenoh.Config:
+    """The zenoh.Config for flags added by :func:`add_zenoh_arguments`."""
+    listen, connect = args.listen, args.connect
+    if not args.zenoh_config:
+        if server and listen is None:
+            listen = [DEFAULT_ENDPOINT]
+        if not server and connect is None and listen is None:
+            connect = [DEFAULT_ENDPOINT]
+    return zenoh_config(mode="peer" if server else "client", listen=listen, connect=connect,
+                        config_file=args.zenoh_config)
+
+
+# -- requests -----------------------------------------------------------------------
+
+
+def request(session: zenoh.Session, key: str, body: dict | None = None, *, timeout: float = 10.0) -> dict:
+    """Send one query and return the first reply's body.
+
+    Raises ProtocolError for an error reply, NoReply when nothing answered in time.
+    """
+    payload = encode_body(body) if body is not None else None
+    for reply in session.get(key, payload=payload, timeout=timeout):
+        if reply.ok is not None:
+            return json.loads(reply.ok.payload.to_bytes())
+        data = reply.err.payload.to_bytes()
+        try:
+            err = json.loads(data)
+        except ValueError:
+            raise NoReply(key, data.decode("utf-8", "replace")) from None  # zenoh's own "Timeout"
+        raise ProtocolError.from_body(err)
+    raise NoReply(key)
+
+
+def wait_for_service(session: zenoh.Session, keys: Keys, timeout: float) -> bool:
+    """Wait until the service's liveliness token is visible; True if it is."""
+    seen = threading.Event()
+
+    def on_token(sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.PUT:
+            seen.set()
+
+    sub = session.liveliness().declare_subscriber(keys.alive, on_token, history=True)
+    try:
+        return seen.wait(timeout)
+    finally:
+        sub.undeclare()
+
+
+class Client:
+    """The service's queries as methods; each returns the reply body (a dict)."""
+
+    def __init__(self, session: zenoh.Session, keys: Keys | None = None, timeout: float = 10.0):
+        self.session = session
+        self.keys = keys or Keys()
+        self.timeout = timeout
+
+    def _ask(self, key: str, body: dict | None = None, timeout: float | None = None) -> dict:
+        return request(self.session, key, body, timeout=timeout or self.timeout)
+
+    def info(self) -> dict:
+        return self._ask(self.keys.info)
+
+    def submit(self, scene: str | dict, overrides: dict | list | None = None) -> dict:
+        """scene: a shipped scene name or an inline scene table; overrides:
+        ``{"end_time": 0.1}`` or ``["end_time=0.1"]``."""
+        body = {"scene": scene}
+        if overrides:
+            body["overrides"] = overrides
+        return self._ask(self.keys.submit, body)
+
+    def runs(self) -> dict:
+        return self._ask(self.keys.runs)
+
+    def status(self, run_id: str) -> dict:
+        return self._ask(self.keys.run(run_id, "status"))
+
+    def cancel(self, run_id: str) -> dict:
+        return self._ask(self.keys.run(run_id, "cancel"))
+
+    def results(self, run_id: str) -> dict:
+        return self._ask(self.keys.run(run_id, "results"))
+
+    def check_hydrostatic(self, scene: str | dict | None = None, overrides=None, timeout: float = 600.0) -> dict:
+        body = {}
+        if scene is not None:
+            body["scene"] = scene
+        if overrides:
+            body["overrides"] = overrides
+        return self._ask(self.keys.check_hydrostatic, body, timeout=timeout)
