@@ -1,0 +1,134 @@
+"""``sph-service serve``: argument parsing and the process around the Service.
+
+Mounted by the main CLI with ``add_serve_parser(subparsers)`` (it sets
+``func=serve_main``); ``python -m sph_service.service`` runs the same through
+:func:`main`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import threading
+from pathlib import Path
+
+import zenoh
+
+from sph_service.protocol import DEFAULT_ENDPOINT, add_zenoh_arguments, config_from_args
+from sph_service.service.logs import configure_logging, log_event
+from sph_service.service.server import Service, ServiceOptions
+
+DESCRIPTION = (
+    "Run the zenoh service: scenes submitted over zenoh run in a bounded pool, stream "
+    f"their state and are recorded to MCAP and rerun. Listens on {DEFAULT_ENDPOINT} "
+    "with multicast scouting off unless told otherwise; stops on SIGINT or SIGTERM, "
+    "marking runs in progress interrupted and finishing their recordings. "
+    "Protocol: docs/protocol.md."
+)
+
+
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
+def _nonnegative_float(text: str) -> float:
+    value = float(text)
+    if not value >= 0:
+        raise argparse.ArgumentTypeError(f"must be a number >= 0, got {text}")
+    return value
+
+
+def add_serve_arguments(parser: argparse.ArgumentParser) -> None:
+    d = ServiceOptions()
+    add_zenoh_arguments(parser, server=True)
+    g = parser.add_argument_group("runs")
+    g.add_argument("--recordings", type=Path, default=d.recordings, metavar="DIR",
+                   help="where each run's directory is written (default ./recordings)")
+    g.add_argument("--workers", type=_positive_int, default=d.workers, metavar="N",
+                   help=f"runs executed at once; more wait in FIFO order (default: cores, {d.workers})")
+    g.add_argument("--threads-per-run", type=_positive_int, default=None, metavar="N",
+                   help="numba threads of one run (default: cores // workers, at least 1)")
+    g.add_argument("--max-queued", type=_positive_int, default=d.max_queued, metavar="N",
+                   help=f"queued runs beyond which submissions are refused (default {d.max_queued})")
+    g.add_argument("--max-particles", type=_positive_int, default=d.max_particles, metavar="N",
+                   help=f"refuse scenes with more grains (default {d.max_particles})")
+    g.add_argument("--flush-interval", type=_nonnegative_float, default=d.flush_interval_s, metavar="S",
+                   help="wall-clock seconds between recording flushes at most: what a SIGKILL can "
+                        f"lose (default {d.flush_interval_s})")
+    g.add_argument("--publish-queue", type=_positive_int, default=d.publish_queue, metavar="N",
+                   help="frames of one run waiting to be published; the oldest is dropped beyond "
+                        f"(default {d.publish_queue})")
+    g.add_argument("--shutdown-timeout", type=_nonnegative_float, default=120.0, metavar="S",
+                   help="how long to wait for runs to reach their next frame on shutdown (default 120)")
+    parser.add_argument("--log-level", default="info", choices=["debug", "info", "warning", "error"],
+                        help="level of the JSON-lines log on stderr (default info)")
+
+
+def add_serve_parser(subparsers) -> argparse.ArgumentParser:
+    """Add the ``serve`` sub-command to an argparse ``subparsers`` object."""
+    p = subparsers.add_parser("serve", help="run the zenoh service", description=DESCRIPTION)
+    add_serve_arguments(p)
+    p.set_defaults(func=serve_main)
+    return p
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="sph-service serve", description=DESCRIPTION)
+    add_serve_arguments(p)
+    return p
+
+
+def options_from_args(args: argparse.Namespace) -> ServiceOptions:
+    return ServiceOptions(
+        recordings=args.recordings, prefix=args.prefix, workers=args.workers,
+        threads_per_run=args.threads_per_run, flush_interval_s=args.flush_interval,
+        max_queued=args.max_queued, publish_queue=args.publish_queue, max_particles=args.max_particles,
+    )  # fmt: skip
+
+
+def serve_main(args: argparse.Namespace) -> int:
+    """Serve until SIGINT or SIGTERM; 0 after a clean stop, 1 if it could not start or
+    a run did not stop within --shutdown-timeout, 2 for bad options."""
+    configure_logging(args.log_level)
+    try:
+        options = options_from_args(args)
+        conf = config_from_args(args, server=True)
+    except (ValueError, zenoh.ZError) as exc:
+        log_event("error", "bad_options", error=str(exc))
+        return 2
+    try:
+        session = zenoh.open(conf)
+    except zenoh.ZError as exc:
+        log_event("error", "zenoh_open_failed", error=str(exc), listen=args.listen, connect=args.connect)
+        return 1
+    stop = threading.Event()
+
+    def on_signal(signum, _frame):
+        name = signal.Signals(signum).name
+        if stop.is_set():
+            log_event("error", "second_signal_exit_now", signal=name)
+            os._exit(1)
+        log_event("info", "signal", signal=name)
+        stop.set()
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, on_signal)
+    try:
+        service = Service(session, options)
+        service.start()
+        log_event("info", "listening", listen=args.listen or ([] if args.zenoh_config else [DEFAULT_ENDPOINT]),
+                  connect=args.connect or [], pid=os.getpid())
+        while not stop.wait(0.5):
+            pass
+        clean = service.stop(timeout=args.shutdown_timeout)
+    finally:
+        session.close()
+    return 0 if clean else 1
+
+
+def main(argv: list[str] | None = None) -> int:
+    return serve_main(build_parser().parse_args(argv))

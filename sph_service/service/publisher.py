@@ -1,0 +1,109 @@
+"""Live state of a run on zenoh: an observer that never makes the engine wait.
+
+The engine thread only appends the frame to a bounded queue (the oldest unsent frame
+is dropped when it is full); a thread of the publisher's own encodes it
+(docs/frame_layout.md) and puts it with congestion control DROP, so a slow or stuck
+subscriber loses frames instead of stalling the run.
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import threading
+
+import zenoh
+
+from sph_service.engine.observer import Frame, RunInfo
+from sph_service.observers._common import wall_to_dict
+from sph_service.observers.frame_codec import encode_frame, run_id_hash
+from sph_service.protocol import PROTOCOL_VERSION, json_safe
+from sph_service.service.logs import log_event
+
+
+class FramePublisher:
+    """Observer publishing every frame of one run on ``state_key`` (binary SPHF frame)
+    and its scalars and walls on ``scalars_key`` (JSON).
+
+    queue_size: frames waiting to be sent at most; beyond it the oldest is dropped
+    (counted in ``dropped``). ``published`` counts frames handed to zenoh.
+    """
+
+    def __init__(self, session: zenoh.Session, state_key: str, scalars_key: str, run_id: str,
+                 queue_size: int = 8):
+        opts = {"congestion_control": zenoh.CongestionControl.DROP, "priority": zenoh.Priority.DATA_LOW}
+        self._state = session.declare_publisher(state_key, encoding=zenoh.Encoding.APPLICATION_OCTET_STREAM,
+                                                **opts)
+        self._scalars = session.declare_publisher(scalars_key, encoding=zenoh.Encoding.APPLICATION_JSON,
+                                                  **opts)
+        self.run_id = run_id
+        self._hash = run_id_hash(run_id)
+        self._queue: collections.deque[Frame] = collections.deque()
+        self._size = max(1, int(queue_size))
+        self._cond = threading.Condition()
+        self._closed = False
+        self._thread: threading.Thread | None = None
+        self.published = 0
+        self.dropped = 0
+
+    # -- Observer (engine thread) -----------------------------------------------------
+
+    def on_start(self, info: RunInfo) -> None:
+        self._thread = threading.Thread(target=self._loop, name=f"publish-{self.run_id}", daemon=True)
+        self._thread.start()
+
+    def on_frame(self, frame: Frame) -> None:
+        with self._cond:
+            if len(self._queue) >= self._size:
+                self._queue.popleft()
+                self.dropped += 1
+            self._queue.append(frame)
+            self._cond.notify()
+
+    def on_log(self, time: float, level: str, message: str) -> None:
+        pass
+
+    def on_end(self, status: str, metrics: dict) -> None:
+        self.close()
+
+    # -- publishing thread ------------------------------------------------------------
+
+    def close(self, timeout: float = 10.0) -> None:
+        """Send what is queued (for at most ``timeout`` s), stop the thread and undeclare."""
+        with self._cond:
+            if self._closed:
+                return
+            self._closed = True
+            self._cond.notify()
+        if self._thread is not None:
+            self._thread.join(timeout)
+        self._state.undeclare()
+        self._scalars.undeclare()
+
+    def _loop(self) -> None:
+        while True:
+            with self._cond:
+                while not self._queue and not self._closed:
+                    self._cond.wait()
+                if not self._queue:
+                    return
+                frame = self._queue.popleft()
+            try:
+                self._state.put(encode_frame(frame, self._hash))
+                self._scalars.put(json.dumps(scalars_body(self.run_id, frame), allow_nan=False))
+            except Exception as exc:  # the session closed under us: nothing more can be sent
+                log_event("error", "publish_failed", run_id=self.run_id, error=repr(exc))
+                return
+            self.published += 1
+
+
+def scalars_body(run_id: str, frame: Frame) -> dict:
+    """The JSON published beside each frame: what the binary layout does not carry."""
+    return {
+        "protocol": PROTOCOL_VERSION,
+        "run_id": run_id,
+        "time": float(frame.time),
+        "step": int(frame.step),
+        "scalars": json_safe(frame.scalars),
+        "walls": [wall_to_dict(w) for w in frame.walls],
+    }
