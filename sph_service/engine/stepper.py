@@ -263,6 +263,16 @@ def make_stepper(spec: StepperSpec):
                 for s in prange(n):
                     for k in range(DIM):
                         v[s, k] = tmp_vec[s, k]
+                if PRESSURE:
+                    # densities travel with their grains (they are state when frozen)
+                    for s in prange(n):
+                        tmp_sca[s] = rho[order[s]]
+                    for s in prange(n):
+                        rho[s] = tmp_sca[s]
+                    for s in prange(n):
+                        tmp_sca[s] = p[order[s]]
+                    for s in prange(n):
+                        p[s] = tmp_sca[s]
                 for s in range(n):
                     tmp_id[s] = ids[order[s]]
                 for s in range(n):
