@@ -141,8 +141,8 @@ def kernel_df(kind, deriv, dim, q, d_over_h):
             return 0.0
         t = 1.0 - 0.5 * q
         if dim == 1:
-            # d/dq [t^3 (1.5 q + 1)] = -1.5 t^2 (1.5q + 1) + 1.5 t^3 = -3.75 q t^2
-            return 5.0 / 8.0 * (-3.75 * q * t * t)
+            # d/dq [t^3 (1.5 q + 1)] = -1.5 t^2 (1.5q + 1) + 1.5 t^3 = -3 q t^2
+            return 5.0 / 8.0 * (-3.0 * q * t * t)
         sg = 7.0 / (4.0 * math.pi) if dim == 2 else 21.0 / (16.0 * math.pi)
         # d/dq [t^4 (2q + 1)] = -2 t^3 (2q+1) + 2 t^4 = -5 q t^3
         return sg * (-5.0 * q * t * t * t)

@@ -355,7 +355,8 @@ def make_stepper(spec: StepperSpec):
                 bi2 = 0.0
                 if PRESSURE:
                     rhoi = rho[i]
-                    pi_r = p[i] / rhoi
+                    pi_ = p[i]
+                    inv_rhoi = 1.0 / rhoi
                     for o in range(offsets.shape[0]):
                         cc = ci + offsets[o]
                         for s in range(cell_start[cc], cell_start[cc + 1]):
@@ -381,7 +382,7 @@ def make_stepper(spec: StepperSpec):
                                 e2 /= r
                             dwdr = kernel_df(KERNEL, DERIV, DIM, r / h, d_over_h) * inv_hd1
                             rhoj = rho[j]
-                            f = (pi_r + p[j] / rhoj) / rhoj
+                            f = (pi_ + p[j]) * inv_rhoi / rhoj  # (P_i + P_j) / (rho_i rho_j)
                             fd = 0.0
                             if DISS:
                                 vdx = (v[i, 0] - v[j, 0]) * e0
@@ -440,7 +441,7 @@ def make_stepper(spec: StepperSpec):
                                     e2 /= r
                                 dwdr = kernel_df(KERNEL, DERIV, DIM, r / h, d_over_h) * inv_hd1
                                 rhoj = brho[j]
-                                f = (pi_r + bp[j] / rhoj) / rhoj
+                                f = (pi_ + bp[j]) * inv_rhoi / rhoj
                                 fd = 0.0
                                 if DISS:
                                     vdx = (v[i, 0] - bv[j, 0]) * e0
