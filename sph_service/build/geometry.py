@@ -189,7 +189,8 @@ def _column(scene, dim, d, s) -> Layout:
 
 
 def _cluster(scene, dim, d, s) -> Layout:
-    """A free patch of grains, compressed by ``compression``, far from any boundary."""
+    """A free patch of grains, compressed by ``compression``, centred in a box of side
+    ``domain_height`` (default 6 x its size) with no boundary."""
     g = scene.geometry
     n, L = g.per_layer, g.layers
     if dim == 1:
@@ -204,7 +205,9 @@ def _cluster(scene, dim, d, s) -> Layout:
     x = x * (1.0 - g.compression)
     centre = 0.5 * (x.min(axis=0) + x.max(axis=0))
     span = float((x.max(axis=0) - x.min(axis=0)).max()) + 2 * d
-    half = 3.0 * span
+    half = 0.5 * g.domain_height if g.domain_height is not None else 3.0 * span
+    if half < span:
+        raise ValueError(f"geometry.domain_height: {2 * half} m is smaller than the cluster ({2 * span} m)")
     x = x - centre + half
     lo = np.zeros(dim)
     hi = np.full(dim, 2.0 * half)

@@ -1,0 +1,1 @@
+"""Checks against analytic references: the hydrostatic column."""

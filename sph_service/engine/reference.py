@@ -1,0 +1,189 @@
+"""Slow, plain references of the compiled passes, for tests on small inputs.
+
+Everything here is O(N^2) numpy/Python written for clarity, straight from MODEL.md:
+density summation (10), EOS (5), bottom-pressure extrapolation, mirror ghosts, the
+pressure and dissipation accelerations (11), and one kick-drift-kick step. The
+compiled stepper must agree with it to round-off.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import stepper as st
+from .eos import density_from_pressure, pressure_reference
+from .kernels import SUPPORT_TOL, kernel_df, kernel_f
+
+
+def _kf(kind, dim, q):
+    return kernel_f.py_func(kind, dim, q)
+
+
+def _kdf(kind, deriv, dim, q, doh):
+    return kernel_df.py_func(kind, deriv, dim, q, doh)
+
+
+def ghosts_reference(x, v, walls, H):
+    """Mirror images (position, velocity, source index, wall index) of grains within H."""
+    dim = x.shape[1]
+    out = []
+    for i in range(x.shape[0]):
+        for w in range(walls.shape[0]):
+            if walls[w, st.W_ACTIVE] == 0.0:
+                continue
+            ax = int(walls[w, st.W_AXIS])
+            pos = walls[w, st.W_POS]
+            if abs(x[i, ax] - pos) <= H and x[i, dim - 1] >= walls[w, st.W_YLOW]:
+                gx = x[i].copy()
+                gv = v[i].copy()
+                gx[ax] = 2 * pos - x[i, ax]
+                gv[ax] = 2 * walls[w, st.W_VEL] - v[i, ax]
+                out.append((gx, gv, i, w))
+    return out
+
+
+def bottom_pressure_reference(x, p, bottom, d, window):
+    """Least-squares line p(y) through the grains within 0.75 d horizontally and
+    0 < y - y_b <= window above each bottom particle, evaluated at y_b (cut at 0)."""
+    dim = x.shape[1]
+    out = np.zeros(bottom.shape[0])
+    for b in range(bottom.shape[0]):
+        sel = []
+        for i in range(x.shape[0]):
+            dy = x[i, dim - 1] - bottom[b, dim - 1]
+            if not (0 < dy <= window):
+                continue
+            if all(abs(x[i, a] - bottom[b, a]) <= 0.75 * d + 1e-12 * d for a in range(dim - 1)):
+                sel.append(i)
+        if not sel:
+            continue
+        ys = x[sel, dim - 1] - bottom[b, dim - 1]
+        ps = p[sel]
+        n = len(sel)
+        den = n * (ys**2).sum() - ys.sum() ** 2
+        if n >= 2 and den > 1e-6 * d * d * n * n:
+            slope = (n * (ys * ps).sum() - ys.sum() * ps.sum()) / den
+            val = (ps.sum() - slope * ys.sum()) / n
+        else:
+            val = ps.mean()
+        out[b] = max(val, 0.0)
+    return out
+
+
+def forces_reference(sim, x=None, v=None, rho=None, p=None):
+    """Densities, pressures and accelerations of ``sim``'s grains, the slow way.
+
+    Uses sim's spec, params, walls and bottom particles. ``rho``/``p`` given means the
+    density is frozen (as with params[P_FROZEN_DENSITY] = 1). Returns (rho, p, a).
+    """
+    spec = sim.spec
+    prm = sim.params
+    x = np.array(sim.x if x is None else x, dtype=np.float64)
+    v = np.array(sim.v if v is None else v, dtype=np.float64)
+    n, dim = x.shape
+    h, H, m = prm[st.P_H], prm[st.P_SUPPORT], prm[st.P_MASS]
+    rho0, c, gamma = prm[st.P_RHO0], prm[st.P_C], prm[st.P_GAMMA]
+    mu, eps = prm[st.P_MU], prm[st.P_EPS]
+    d = prm[st.P_D]
+    H2 = H * H * (1 + 2 * SUPPORT_TOL)
+    kind, deriv = spec.kernel, spec.derivative
+    ghosts = ghosts_reference(x, v, sim.walls, H) if spec.walls else []
+    bottom = sim.bottom if spec.bottom else np.zeros((0, dim))
+    # boundary set: bottom particles then ghosts
+    bpos = [bottom[k] for k in range(bottom.shape[0])] + [g[0] for g in ghosts]
+    bvel = [np.zeros(dim) for _ in range(bottom.shape[0])] + [g[1] for g in ghosts]
+    bpos = np.array(bpos).reshape(-1, dim)
+    bvel = np.array(bvel).reshape(-1, dim)
+    nb = bottom.shape[0]
+    if rho is None:
+        rho = np.zeros(n)
+        for i in range(n):
+            s = 0.0
+            for j in range(n):
+                r2 = ((x[i] - x[j]) ** 2).sum()
+                if r2 <= H2:
+                    s += _kf(kind, dim, math.sqrt(r2) / h)
+            for j in range(bpos.shape[0]):
+                r2 = ((x[i] - bpos[j]) ** 2).sum()
+                if r2 <= H2:
+                    s += _kf(kind, dim, math.sqrt(r2) / h)
+            rho[i] = m * s / h**dim
+        p = pressure_reference(rho, rho0, c, gamma)
+    else:
+        rho = np.array(rho, dtype=np.float64)
+        p = np.array(p, dtype=np.float64)
+    brho = np.zeros(bpos.shape[0])
+    bp = np.zeros(bpos.shape[0])
+    if spec.bottom:
+        bp[:nb] = bottom_pressure_reference(x, p, bottom, d, prm[st.P_BOTTOM_WINDOW])
+        brho[:nb] = [density_from_pressure.py_func(q, rho0, c * c, gamma) for q in bp[:nb]]
+    for k, g in enumerate(ghosts):
+        brho[nb + k] = rho[g[2]]
+        bp[nb + k] = p[g[2]]
+    a = np.zeros((n, dim))
+    tiny2 = (1e-12 * h) ** 2
+    dom_mid = 0.5 * (sim.dom_lo + sim.dom_hi)
+
+    def pair(i, xj, vj, rhoj, pj, direction_if_coincident):
+        e = x[i] - xj
+        r2 = (e * e).sum()
+        if r2 > H2:
+            return np.zeros(dim)
+        if r2 <= tiny2:
+            r = 0.0
+            e = direction_if_coincident
+        else:
+            r = math.sqrt(r2)
+            e = e / r
+        dwdr = _kdf(kind, deriv, dim, r / h, d / h) / h ** (dim + 1)
+        f = (p[i] + pj) / (rho[i] * rhoj)  # MODEL.md (11), consistent reading
+        fd = 0.0
+        if spec.dissipation:
+            vdx = ((v[i] - vj) * e).sum() * r
+            if vdx < 0:
+                fd = -mu * h * c * vdx / (0.5 * (rho[i] + rhoj) * (r2 + eps * h * h))
+        return -m * dwdr * (f + fd) * e
+
+    if spec.pressure:
+        for i in range(n):
+            for j in range(n):
+                if j == i:
+                    continue
+                e0 = np.zeros(dim)
+                e0[0] = 1.0 if sim.ids[i] > sim.ids[j] else -1.0
+                a[i] += pair(i, x[j], v[j], rho[j], p[j], e0)
+            for k in range(bpos.shape[0]):
+                e0 = np.zeros(dim)
+                if k < nb:
+                    e0[dim - 1] = 1.0
+                else:
+                    w = ghosts[k - nb][3]
+                    ax = int(sim.walls[w, st.W_AXIS])
+                    e0[ax] = 1.0 if dom_mid[ax] > sim.walls[w, st.W_POS] else -1.0
+                a[i] += pair(i, bpos[k], bvel[k], brho[k], bp[k], e0)
+    if spec.gravity:
+        a += prm[st.P_G0 : st.P_G0 + dim]
+    return rho, p, a
+
+
+def kdk_step_reference(sim):
+    """One kick-drift-kick step of ``sim``'s current state (forces already evaluated).
+
+    Returns (x, v, rho, p, a, dt) after the step; does not modify ``sim``.
+    """
+    prm = sim.params
+    x = sim.x.astype(np.float64).copy()
+    v = sim.v.astype(np.float64).copy()
+    a = sim.a.astype(np.float64).copy()
+    vmax = np.sqrt((v * v).sum(axis=1)).max()
+    dt = prm[st.P_CU] * prm[st.P_D] / (prm[st.P_C] + vmax)
+    v = v + 0.5 * dt * a
+    x = x + dt * v
+    t_new = sim.time + dt
+    rho, p, a = forces_reference(sim, x, v)
+    v = v + 0.5 * dt * a
+    if sim.spec.relaxation and t_new <= prm[st.P_RELAX_UNTIL]:
+        v = v * math.exp(-prm[st.P_RELAX_RATE] * dt)
+    return x, v, rho, p, a, dt

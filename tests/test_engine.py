@@ -1,0 +1,210 @@
+"""The compiled engine against its plain reference, and its invariants."""
+
+import math
+
+import numpy as np
+import pytest
+
+from sph_service.engine import stepper as st
+from sph_service.engine.kernels import dense_packing_w
+from sph_service.engine.reference import forces_reference, kdk_step_reference
+
+from ._scenes import cluster, sim_of
+
+
+def by_id(sim, arr):
+    out = np.empty_like(arr)
+    out[sim.ids] = arr
+    return out
+
+
+def randomise(sim, seed=0, speed=0.3):
+    rng = np.random.default_rng(seed)
+    sim.v[:] = rng.normal(0.0, speed, sim.v.shape)
+
+
+@pytest.mark.parametrize(
+    "name,overrides",
+    [
+        ("paper_collapse", dict(geometry__layers=4, geometry__per_layer=5, geometry__jitter=0.15,
+                                geometry__channel_length=0.2)),
+        ("paper_collapse", dict(geometry__layers=4, geometry__per_layer=5, geometry__jitter=0.15,
+                                geometry__channel_length=0.2, kernel__derivative="analytic")),
+        ("column_1d", dict(geometry__layers=8, geometry__jitter=0.2)),
+        ("collapse_3d", dict(geometry__layers=3, geometry__per_layer=3, geometry__jitter=0.15)),
+    ],
+)
+def test_forces_match_reference(name, overrides):
+    """Density, pressure and acceleration equal the O(N^2) reference (round-off)."""
+    sim = sim_of(name, **overrides)
+    randomise(sim)
+    x0 = sim.x.copy()
+    sim.x[:] = x0 * (1 - 0.02)  # compress a little so that pressures are non-zero
+    sim.initialise()
+    rho, p, a = forces_reference(sim)
+    assert p.max() > 0.0
+    np.testing.assert_allclose(sim.rho, rho, rtol=1e-12)
+    np.testing.assert_allclose(sim.p, p, rtol=1e-9, atol=1e-9 * p.max())
+    np.testing.assert_allclose(sim.a, a, rtol=1e-9, atol=1e-9 * np.abs(a).max())
+
+
+def test_one_step_matches_reference():
+    sim = sim_of("paper_collapse", geometry__layers=4, geometry__per_layer=5, geometry__jitter=0.15,
+                 geometry__channel_length=0.2)
+    randomise(sim, seed=4)
+    sim.initialise()
+    x, v, rho, p, a, dt = kdk_step_reference(sim)
+    ids0 = sim.ids.copy()
+    sim.advance_to(1.0, max_steps=1)
+    assert sim.step == 1
+    assert sim.time == pytest.approx(dt, rel=1e-15)
+    # compare in grain-id order (the engine reorders grains in memory)
+    np.testing.assert_allclose(by_id(sim, sim.x), by_id_ref(ids0, x), rtol=1e-13)
+    np.testing.assert_allclose(by_id(sim, sim.v), by_id_ref(ids0, v), rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(by_id(sim, sim.rho), by_id_ref(ids0, rho), rtol=1e-12)
+
+
+def by_id_ref(ids, arr):
+    out = np.empty_like(arr)
+    out[ids] = arr
+    return out
+
+
+def test_momentum_conserved_isolated_cluster():
+    """Pairwise antisymmetric forces: total momentum constant to round-off."""
+    sim = cluster(effects=("pressure", "dissipation"), compression=0.05, jitter=0.1)
+    randomise(sim, seed=1, speed=0.2)
+    m = sim.params[st.P_MASS]
+    p0 = m * sim.v.sum(axis=0)
+    sim.advance_to(1.0, max_steps=500)
+    p1 = m * sim.v.sum(axis=0)
+    scale = m * np.abs(sim.v).sum()
+    assert np.abs(p1 - p0).max() < 1e-12 * scale
+
+
+def test_coincident_grains_are_separated_without_nan():
+    sim = cluster(compression=0.0, jitter=0.0, geometry={"coincident_pairs": 2})
+    sim.advance_to(1.0, max_steps=300)
+    assert np.all(np.isfinite(sim.x)) and np.all(np.isfinite(sim.v))
+    d2 = ((sim.x[:, None, :] - sim.x[None, :, :]) ** 2).sum(-1) + np.eye(sim.n)
+    assert d2.min() > 0.0
+
+
+def _energy_drift(derivative, steps=5000):
+    # the released cluster expands at a few m/s: a 12 m box keeps it inside for 5000 steps
+    sim = cluster(derivative=derivative, box=12.0)
+    sim.initialise()
+    e0 = sim.energy()["total"]
+    sim.advance_to(10.0, max_steps=steps)
+    return (sim.energy()["total"] - e0) / e0
+
+
+def test_energy_conserved_with_analytic_derivative():
+    """Closed, gravity-free, undamped 7 x 7 cluster compressed 3 %, 5000 steps:
+    |dE|/E0 < 1 % (the KDK step error; MODEL.md measured -0.1 %)."""
+    assert abs(_energy_drift("analytic")) < 0.01
+
+
+def test_composite_derivative_creates_energy():
+    """Same cluster with the paper's composite derivative: energy grows
+    (MODEL.md finding 2 measured +138 %; docs quote this test's figure)."""
+    drift = _energy_drift("composite")
+    assert drift > 0.2
+
+
+def test_hexagonal_gradient_calibration_in_the_engine():
+    """eq. (16)-(20) through the engine's own gradient sum: a linear pressure field
+    P = rho0 g (Y - y) on a perfect hexagonal packing (contacts at r = d) gives, on
+    interior grains, a pressure acceleration of 3 w(1) g = 1.02314 g (Delta = 0.023)."""
+    sim = cluster(compression=0.0, jitter=0.0, n=9)
+    g, rho0 = 9.81, sim.params[st.P_RHO0]
+    sim.params[st.P_FROZEN_DENSITY] = 1.0
+    y = sim.x[:, 1]
+    sim.rho[:] = rho0
+    sim.p[:] = rho0 * g * (y.max() + 1.0 - y)
+    sim.initialise()
+    y = sim.x[:, 1]
+    xc = sim.x[:, 0]
+    d = sim.meta.grain_diameter
+    interior = (y > y.min() + 1.5 * d) & (y < y.max() - 1.5 * d) & (xc > xc.min() + 1.5 * d) & (xc < xc.max() - 1.5 * d)
+    assert interior.sum() >= 9
+    ratio = sim.a[interior, 1] / g
+    np.testing.assert_allclose(ratio, 3 * dense_packing_w(1.0), rtol=1e-9)
+    assert ratio.mean() == pytest.approx(1.02314, abs=1e-5)
+
+
+def test_relaxation_removes_kinetic_energy_only_while_on():
+    sim = sim_of("paper_collapse", geometry__layers=3, geometry__per_layer=4, geometry__channel_length=0.2,
+                 gate__open_time=0.01, relaxation__until=0.005)
+    randomise(sim, seed=2, speed=0.1)
+    sim.advance_to(0.004)
+    removed = sim.energy()["removed_relaxation"]
+    assert removed > 0.0
+    sim.advance_to(0.02)
+    assert sim.energy()["removed_relaxation"] == pytest.approx(removed, rel=0.05)
+
+
+def test_gate_opens_and_column_spreads():
+    sim = sim_of("paper_collapse_rest", geometry__layers=6, geometry__per_layer=4, geometry__channel_length=0.4,
+                 gate__open_time=0.05)
+    sim.advance_to(0.05 - 1e-9)
+    assert not sim.gate_open
+    x_before = sim.x[:, 0].max()
+    sim.advance_to(0.3)
+    assert sim.gate_open
+    assert sim.x[:, 0].max() > x_before + 0.02
+
+
+def test_no_grain_crosses_walls_or_bottom():
+    sim = sim_of("paper_collapse", geometry__layers=5, geometry__per_layer=5, gate__open_time=0.02,
+                 geometry__channel_length=0.3)
+    sim.advance_to(0.4)
+    assert sim.x[:, 0].min() > 0.0 and sim.x[:, 0].max() < 0.3 and sim.x[:, 1].min() > 0.0
+
+
+def test_divergence_is_reported_with_step_time_and_grain():
+    from sph_service.engine.simulation import DivergenceError
+
+    sim = sim_of("paper_collapse", integrator__courant=1.0, material__sound_speed=0.5,
+                 geometry__layers=4, geometry__per_layer=4, geometry__channel_length=0.2)
+    sim.params[st.P_CU] = 40.0  # beyond what the scene schema accepts: built to diverge
+    with pytest.raises(DivergenceError) as err:
+        sim.advance_to(5.0)
+    msg = str(err.value)
+    assert "step" in msg and "grain" in msg and "t =" in msg
+    assert err.value.step > 0 and err.value.particle >= 0
+    assert np.isfinite(err.value.time)
+
+
+def test_state_round_trip_bit_identical(tmp_path):
+    a = sim_of("paper_collapse", geometry__layers=4, geometry__per_layer=5, geometry__jitter=0.1,
+               geometry__channel_length=0.2, gate__open_time=0.01)
+    a.advance_to(0.005)
+    a.save(tmp_path / "s.npz")
+    a.advance_to(0.02)
+    b = sim_of("paper_collapse", geometry__layers=4, geometry__per_layer=5, geometry__jitter=0.1,
+               geometry__channel_length=0.2, gate__open_time=0.01)
+    b.restore(tmp_path / "s.npz")
+    b.advance_to(0.02)
+    assert a.step == b.step
+    for k in ("x", "v", "rho", "p", "ids", "acc", "walls"):
+        np.testing.assert_array_equal(getattr(a, k), getattr(b, k))
+
+
+def test_float32_storage_runs():
+    sim = sim_of("paper_collapse", integrator__precision="float32", geometry__layers=4, geometry__per_layer=4,
+                 geometry__channel_length=0.2)
+    assert sim.x.dtype == np.float32
+    sim.advance_to(0.02)
+    assert np.all(np.isfinite(sim.x))
+
+
+def test_disabled_effect_runs_no_code():
+    """A scene without dissipation allocates no dissipation field and its spec has no term."""
+    sim = cluster(effects=("pressure",))
+    assert not sim.spec.dissipation and sim.a_diss.shape[0] == 0
+    sim2 = cluster(effects=("pressure", "dissipation"))
+    assert sim2.spec.dissipation and sim2.a_diss.shape[0] == sim2.n
+
+
+_ = math
