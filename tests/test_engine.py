@@ -208,3 +208,15 @@ def test_disabled_effect_runs_no_code():
 
 
 _ = math
+
+
+def test_gate_lifted_at_speed_lets_grains_out_underneath():
+    sim = sim_of("paper_collapse_rest", geometry__layers=6, geometry__per_layer=4, geometry__channel_length=0.4,
+                 gate__open_time=0.02, gate__lift_speed=0.2)
+    sim.advance_to(0.3)
+    g = sim.meta.gate_index
+    # lower edge at 0.2 m/s x 0.28 s = 0.056 m: the gate is still there, raised
+    assert sim.walls[g, st.W_ACTIVE] == 1.0
+    assert sim.walls[g, st.W_YLOW] == pytest.approx(0.2 * 0.28, rel=1e-9)
+    out = sim.x[:, 0] > sim.walls[g, st.W_POS]
+    assert 0 < out.sum() < sim.n  # some grains passed underneath, not all
