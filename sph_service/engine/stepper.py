@@ -263,6 +263,16 @@ def make_stepper(spec: StepperSpec):
                 for s in prange(n):
                     for k in range(DIM):
                         v[s, k] = tmp_vec[s, k]
+                if PRESSURE:
+                    # densities travel with their grains (they are state when frozen)
+                    for s in prange(n):
+                        tmp_sca[s] = rho[order[s]]
+                    for s in prange(n):
+                        rho[s] = tmp_sca[s]
+                    for s in prange(n):
+                        tmp_sca[s] = p[order[s]]
+                    for s in prange(n):
+                        p[s] = tmp_sca[s]
                 for s in range(n):
                     tmp_id[s] = ids[order[s]]
                 for s in range(n):
@@ -345,7 +355,8 @@ def make_stepper(spec: StepperSpec):
                 bi2 = 0.0
                 if PRESSURE:
                     rhoi = rho[i]
-                    pi_r = p[i] / rhoi
+                    pi_ = p[i]
+                    inv_rhoi = 1.0 / rhoi
                     for o in range(offsets.shape[0]):
                         cc = ci + offsets[o]
                         for s in range(cell_start[cc], cell_start[cc + 1]):
@@ -371,7 +382,7 @@ def make_stepper(spec: StepperSpec):
                                 e2 /= r
                             dwdr = kernel_df(KERNEL, DERIV, DIM, r / h, d_over_h) * inv_hd1
                             rhoj = rho[j]
-                            f = (pi_r + p[j] / rhoj) / rhoj
+                            f = (pi_ + p[j]) * inv_rhoi / rhoj  # (P_i + P_j) / (rho_i rho_j)
                             fd = 0.0
                             if DISS:
                                 vdx = (v[i, 0] - v[j, 0]) * e0
@@ -430,7 +441,7 @@ def make_stepper(spec: StepperSpec):
                                     e2 /= r
                                 dwdr = kernel_df(KERNEL, DERIV, DIM, r / h, d_over_h) * inv_hd1
                                 rhoj = brho[j]
-                                f = (pi_r + bp[j] / rhoj) / rhoj
+                                f = (pi_ + bp[j]) * inv_rhoi / rhoj
                                 fd = 0.0
                                 if DISS:
                                     vdx = (v[i, 0] - bv[j, 0]) * e0
