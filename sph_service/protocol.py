@@ -281,10 +281,9 @@ class Client:
     def results(self, run_id: str) -> dict:
         return self._ask(self.keys.run(run_id, "results"))
 
-    def check_hydrostatic(self, scene: str | dict | None = None, overrides=None, timeout: float = 600.0) -> dict:
-        body = {}
-        if scene is not None:
-            body["scene"] = scene
-        if overrides:
-            body["overrides"] = overrides
+    def check_hydrostatic(self, scene: str | dict | None = None, overrides=None, options: dict | None = None,
+                          timeout: float = 600.0) -> dict:
+        """scene: default paper_hydrostatic; options: parameters of the check
+        (min_settle, max_settle, window, samples, ke_tol, p_tol)."""
+        body = {k: v for k, v in (("scene", scene), ("overrides", overrides), ("options", options)) if v}
         return self._ask(self.keys.check_hydrostatic, body, timeout=timeout)

@@ -76,6 +76,17 @@ def add_serve_parser(subparsers) -> argparse.ArgumentParser:
     return p
 
 
+def add_main_job_parser(subparsers) -> argparse.ArgumentParser:
+    """Add the ``main-job`` sub-command: the paper's collapse through the service."""
+    from sph_service.service.main_job import __doc__ as doc, add_main_job_arguments, main_job_main
+
+    p = subparsers.add_parser("main-job", help="run the paper's column collapse through the service",
+                              description=doc.split("\n\n")[0] + " " + doc.split("\n\n")[1])
+    add_main_job_arguments(p)
+    p.set_defaults(func=main_job_main)
+    return p
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="sph-service serve", description=DESCRIPTION)
     add_serve_arguments(p)
@@ -94,6 +105,10 @@ def serve_main(args: argparse.Namespace) -> int:
     """Serve until SIGINT or SIGTERM; 0 after a clean stop, 1 if it could not start or
     a run did not stop within --shutdown-timeout, 2 for bad options."""
     configure_logging(args.log_level)
+    # Several runs' OpenMP teams share the cores: threads that spin while they wait
+    # (libgomp's default) starve the ones working -- 20-40x slower steps on a loaded
+    # 2-core machine. Read by libgomp when numba first starts it, i.e. after this.
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     try:
         options = options_from_args(args)
         conf = config_from_args(args, server=True)
@@ -131,4 +146,8 @@ def serve_main(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """``python -m sph_service.service [options]``: the same as ``sph-service serve``."""
+    from sph_service.cli import _set_numba_cache  # the main CLI's choice of numba cache
+
+    _set_numba_cache()
     return serve_main(build_parser().parse_args(argv))

@@ -151,7 +151,7 @@ def execute_run(run: Run, env: RunEnvironment) -> None:
     d, flush = run.directory, env.flush_interval_s
     recorders = [McapRecorder(d / RUN_FILES["mcap"], flush_interval_s=flush),
                  RerunRecorder(d / RUN_FILES["rrd"], recording_id=run.run_id, flush_interval_s=flush)]
-    publisher = FramePublisher(env.session, env.keys.run(run.run_id, "state"),
+    publisher = FramePublisher.declare(env.session, env.keys.run(run.run_id, "state"),
                                env.keys.run(run.run_id, "scalars"), run.run_id, env.publish_queue)
     fanout = Fanout([*recorders, publisher, RunTracker(run, recorders, publisher)])
     end = EndOfRun(fanout, run, env.stopping)

@@ -22,20 +22,17 @@ from sph_service.service.logs import log_event
 
 
 class FramePublisher:
-    """Observer publishing every frame of one run on ``state_key`` (binary SPHF frame)
-    and its scalars and walls on ``scalars_key`` (JSON).
+    """Observer publishing every frame of one run through ``state_publisher`` (binary
+    SPHF frame) and its scalars and walls through ``scalars_publisher`` (JSON); both
+    need only ``put(payload)`` and ``undeclare()`` (:meth:`declare` makes zenoh ones).
 
     queue_size: frames waiting to be sent at most; beyond it the oldest is dropped
     (counted in ``dropped``). ``published`` counts frames handed to zenoh.
     """
 
-    def __init__(self, session: zenoh.Session, state_key: str, scalars_key: str, run_id: str,
-                 queue_size: int = 8):
-        opts = {"congestion_control": zenoh.CongestionControl.DROP, "priority": zenoh.Priority.DATA_LOW}
-        self._state = session.declare_publisher(state_key, encoding=zenoh.Encoding.APPLICATION_OCTET_STREAM,
-                                                **opts)
-        self._scalars = session.declare_publisher(scalars_key, encoding=zenoh.Encoding.APPLICATION_JSON,
-                                                  **opts)
+    def __init__(self, state_publisher, scalars_publisher, run_id: str, queue_size: int = 8):
+        self._state = state_publisher
+        self._scalars = scalars_publisher
         self.run_id = run_id
         self._hash = run_id_hash(run_id)
         self._queue: collections.deque[Frame] = collections.deque()
@@ -45,6 +42,15 @@ class FramePublisher:
         self._thread: threading.Thread | None = None
         self.published = 0
         self.dropped = 0
+
+    @classmethod
+    def declare(cls, session: zenoh.Session, state_key: str, scalars_key: str, run_id: str,
+                queue_size: int = 8) -> "FramePublisher":
+        """Declare the two zenoh publishers (congestion control DROP, priority DATA_LOW)."""
+        opts = {"congestion_control": zenoh.CongestionControl.DROP, "priority": zenoh.Priority.DATA_LOW}
+        state = session.declare_publisher(state_key, encoding=zenoh.Encoding.APPLICATION_OCTET_STREAM, **opts)
+        scalars = session.declare_publisher(scalars_key, encoding=zenoh.Encoding.APPLICATION_JSON, **opts)
+        return cls(state, scalars, run_id, queue_size)
 
     # -- Observer (engine thread) -----------------------------------------------------
 

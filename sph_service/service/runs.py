@@ -136,11 +136,15 @@ class RunPool:
         for t in self._threads:
             t.start()
 
-    def submit(self, run: Run) -> int:
-        """Queue ``run``; returns its 1-based position in the queue."""
+    def submit(self, run: Run, on_queued: Callable[[Run, int], None] | None = None) -> int:
+        """Queue ``run``; returns its 1-based position in the queue. ``on_queued(run,
+        position)`` is called before any worker can take the run (so that the "queued"
+        status is published before "running")."""
         with self._cond:
             self.check_accepting()
             self._queue.append(run)
+            if on_queued is not None:
+                on_queued(run, len(self._queue))
             self._cond.notify()
             return len(self._queue)
 

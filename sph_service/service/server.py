@@ -157,9 +157,9 @@ class Service:
 
     # -- publications -----------------------------------------------------------------
 
-    def publish_status(self, run: Run) -> None:
+    def publish_status(self, run: Run, queue_position: int | None = None) -> None:
         try:
-            self.session.put(self.keys.run(run.run_id, "status"), encode_body(run.status_body()),
+            self.session.put(self.keys.run(run.run_id, "status"), encode_body(run.status_body(queue_position)),
                              encoding=_JSON, congestion_control=zenoh.CongestionControl.DROP,
                              priority=zenoh.Priority.DATA_HIGH)
         except zenoh.ZError as exc:  # the session is closing
@@ -229,15 +229,18 @@ class Service:
             raise ProtocolError(INVALID_SCENE, f"{n} grains; this service runs at most "
                                 f"{self.options.max_particles}", "geometry")
         run = self._new_run(scene, source)
+
+        def on_queued(run: Run, position: int) -> None:
+            log_event("info", "run_queued", run_id=run.run_id, scene=scene.name, source=source,
+                      grains=n, queue_position=position)
+            self.publish_status(run, position)
+
         try:
-            position = self.pool.submit(run)
+            position = self.pool.submit(run, on_queued)
         except ProtocolError:
             with self._runs_lock:
                 del self._runs[run.run_id]
             raise
-        log_event("info", "run_queued", run_id=run.run_id, scene=scene.name, source=source,
-                  grains=n, queue_position=position)
-        self.publish_status(run)
         rid = run.run_id
         return {"run_id": rid, "status": run.status, "queue_position": position, "scene": scene.name,
                 "keys": {leaf: self.keys.run(rid, leaf)
@@ -311,11 +314,12 @@ class Service:
             if check is None:
                 raise ProtocolError(UNAVAILABLE, "the hydrostatic check is not installed in this service")
             scene, _ = load_requested_scene(body, default="paper_hydrostatic")
+            options = check_options(body.get("options"))
             with self._checks_lock:
                 if self._pending_checks >= self.options.max_pending_checks:
                     raise ProtocolError(QUEUE_FULL, f"{self._pending_checks} checks are pending")
                 self._pending_checks += 1
-            self._checks.put((query, scene, check))
+            self._checks.put((query, scene, lambda sc, out_dir: check(sc, out_dir, **options)))
             raise _Deferred
 
         try:
@@ -324,12 +328,13 @@ class Service:
             pass  # answered by _check_loop
 
     def _check_loop(self) -> None:
+        self._init_worker()
         while (item := self._checks.get()) is not None:
             query, scene, check = item
-            log_event("info", "check_started", check="hydrostatic", scene=scene.name)
+            out_dir = self.recordings / "checks" / new_run_id()
+            log_event("info", "check_started", check="hydrostatic", scene=scene.name, directory=str(out_dir))
             try:
-                self._answer(query, self.keys.check_hydrostatic,
-                             lambda body: {"check": "hydrostatic", "result": check(scene)})
+                self._answer(query, self.keys.check_hydrostatic, lambda body: _run_check(check, scene, out_dir))
             finally:
                 query.drop()
                 with self._checks_lock:
@@ -337,8 +342,42 @@ class Service:
             log_event("info", "check_ended", check="hydrostatic", scene=scene.name)
 
 
+#: parameters of hydrostatic_check a request may set (``options``), with their bounds
+CHECK_OPTIONS = {"min_settle": (0.0, 100.0), "max_settle": (0.0, 1000.0), "window": (1e-4, 10.0),
+                 "samples": (1, 10_000), "ke_tol": (0.0, 1.0), "p_tol": (0.0, 1.0)}
+
+
+def check_options(options) -> dict:
+    """Validate the ``options`` of a hydrostatic check request (see CHECK_OPTIONS)."""
+    if options is None:
+        return {}
+    if not isinstance(options, dict):
+        raise ProtocolError(BAD_REQUEST, "must be a table", "options")
+    out = {}
+    for name, value in options.items():
+        if name not in CHECK_OPTIONS:
+            raise ProtocolError(BAD_REQUEST, f"unknown option (known: {', '.join(CHECK_OPTIONS)})",
+                                f"options.{name}")
+        lo, hi = CHECK_OPTIONS[name]
+        integral = isinstance(lo, int) and isinstance(hi, int)
+        ok_type = isinstance(value, int) if integral else isinstance(value, (int, float))
+        if isinstance(value, bool) or not ok_type or not lo <= value <= hi:
+            raise ProtocolError(BAD_REQUEST, f"must be {'an integer' if integral else 'a number'} "
+                                f"in [{lo}, {hi}]", f"options.{name}")
+        out[name] = value
+    return out
+
+
 class _Deferred(BaseException):
     """Raised through _answer to leave a query for a later reply."""
+
+
+def _run_check(check, scene, out_dir: Path) -> dict:
+    try:
+        result = check(scene, out_dir)
+    except ValueError as exc:  # SceneError included: a scene the check cannot use
+        raise _scene_error(SceneError(str(exc))) from None
+    return {"check": "hydrostatic", "result": result, "directory": str(out_dir)}
 
 
 def _hydrostatic_check():

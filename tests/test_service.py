@@ -1,0 +1,501 @@
+"""The zenoh service, driven over zenoh like any client: a real `serve` process on a
+free loopback port, multicast scouting off.
+
+Runs reuse the shipped scenes' structures (paper_collapse, paper_hydrostatic) with
+short end times, so numba compiles nothing new. Waits are on conditions with timeouts.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+import tomllib
+from pathlib import Path
+
+import numba
+import numpy as np
+import pytest
+import zenoh
+
+from sph_service.engine.effects import EFFECTS
+from sph_service.engine.kernels import KERNELS
+from sph_service.observers.frame_codec import decode_frame, decode_header, run_id_hash
+from sph_service.observers.recovery import read_mcap, read_rrd
+from sph_service.protocol import (
+    FINAL_STATES, Client, Keys, ProtocolError, encode_body, json_safe, zenoh_config,
+)  # fmt: skip
+from sph_service.scene import configs_dir
+
+pytestmark = pytest.mark.timeout(180)
+
+REPO = Path(__file__).resolve().parent.parent
+KEYS = Keys("sph")
+SHORT = {"end_time": 0.1}  # paper_collapse: 6 frames 0.02 s apart, well under a second
+LONG = {"end_time": 3.6}  # paper_collapse as printed: tens of seconds, long enough to stop it
+DIVERGING = {"gravity.g": [0.0, -9000.0], "integrator.courant": 1.0, "end_time": 0.1}  # leaves the domain
+# 1000 frames of 3 kB, one a step: a stuck subscriber's link fills up (its receive buffer is kB)
+MANY_FRAMES = {"end_time": 0.05, "output.frame_interval": 5e-5}
+
+STUCK_SUBSCRIBER = """
+import json, sys, threading, zenoh
+conf = zenoh.Config()
+conf.insert_json5("mode", json.dumps("client"))
+conf.insert_json5("connect/endpoints", json.dumps([sys.argv[1]]))
+conf.insert_json5("scouting/multicast/enabled", "false")
+session = zenoh.open(conf)
+never = threading.Event()
+sub = session.declare_subscriber(sys.argv[2], lambda sample: never.wait())  # stuck at the first frame
+print("ready", flush=True)
+sys.stdin.read()
+"""
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_until(predicate, timeout: float, what: str):
+    """Poll ``predicate`` until it returns something truthy; fail after ``timeout`` s."""
+    deadline = time.monotonic() + timeout
+    while True:
+        value = predicate()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+        time.sleep(0.02)
+
+
+class ServiceProcess:
+    """``python -m sph_service.service`` on a free loopback port, its log in a file."""
+
+    def __init__(self, root: Path, workers: int = 2, flush_interval: float = 0.2):
+        self.endpoint = f"tcp/127.0.0.1:{free_port()}"
+        self.recordings = root / "recordings"
+        self.log_path = root / "service.log"
+        env = {**os.environ, "PYTHONPATH": str(REPO), "CI": "1"}
+        with open(self.log_path, "wb") as log:
+            self.proc = subprocess.Popen(
+                [sys.executable, "-m", "sph_service.service", "--listen", self.endpoint,
+                 "--recordings", str(self.recordings), "--workers", str(workers),
+                 "--flush-interval", str(flush_interval)],
+                stdin=subprocess.DEVNULL, stdout=log, stderr=log, env=env, cwd=root,
+            )  # fmt: skip
+        wait_until(lambda: self.proc.poll() is not None or self.event("listening"), 60, "the service to listen")
+        assert self.proc.poll() is None, self.log_path.read_text()
+        self.session = zenoh.open(zenoh_config(mode="client", connect=[self.endpoint]))
+        self.client = Client(self.session, KEYS, timeout=30.0)
+
+    def events(self) -> list[dict]:
+        lines = self.log_path.read_text().splitlines() if self.log_path.exists() else []
+        return [json.loads(line) for line in lines if line.startswith("{")]
+
+    def event(self, name: str) -> dict | None:
+        return next((e for e in self.events() if e["event"] == name), None)
+
+    def run_dir(self, run_id: str) -> Path:
+        return self.recordings / run_id
+
+    def close(self) -> int:
+        self.session.close()
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+        return self.proc.wait(60)
+
+
+class Collector:
+    """A subscriber's samples, with a wait on a condition over them."""
+
+    def __init__(self, session: zenoh.Session, key: str, decode):
+        self.items: list = []
+        self._cond = threading.Condition()
+        self._decode = decode
+        self.sub = session.declare_subscriber(key, self._on_sample)
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        item = self._decode(sample)
+        with self._cond:
+            self.items.append(item)
+            self._cond.notify_all()
+
+    def wait(self, predicate, timeout: float, what: str):
+        with self._cond:
+            if not self._cond.wait_for(lambda: predicate(self.items), timeout):
+                raise AssertionError(f"timed out after {timeout} s waiting for {what}; got {len(self.items)} samples")
+            return list(self.items)
+
+    def close(self) -> None:
+        self.sub.undeclare()
+
+
+def status_json(sample):
+    return json.loads(sample.payload.to_bytes())
+
+
+def frame_of(sample):
+    data = sample.payload.to_bytes()
+    return str(sample.key_expr), decode_frame(data), decode_header(data).run_id_hash
+
+
+def statuses_of(items, run_id):
+    return [s["status"] for s in items if s["run_id"] == run_id]
+
+
+def wait_final(client: Client, run_id: str, timeout: float = 90) -> dict:
+    return wait_until(lambda: (st := client.status(run_id))["status"] in FINAL_STATES and st,
+                      timeout, f"run {run_id} to end")
+
+
+def metrics_file(svc: ServiceProcess, run_id: str) -> dict:
+    return json.loads((svc.run_dir(run_id) / "metrics.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def svc(tmp_path_factory):
+    s = ServiceProcess(tmp_path_factory.mktemp("service"))
+    yield s
+    assert s.close() == 0, s.log_path.read_text()[-3000:]
+
+
+@pytest.fixture(scope="module")
+def finished_run(svc):
+    """A short run watched from before its submission: statuses, frames, scalars."""
+    statuses = Collector(svc.session, KEYS.run("*", "status"), status_json)
+    frames = Collector(svc.session, KEYS.run("*", "state"), frame_of)
+    scalars = Collector(svc.session, KEYS.run("*", "scalars"), status_json)
+    try:
+        reply = svc.client.submit("paper_collapse", SHORT)
+        rid = reply["run_id"]
+        statuses.wait(lambda items: "done" in statuses_of(items, rid), 60, "status done")
+        results = svc.client.results(rid)
+        n = results["metrics"]["frames"]
+        mine = lambda items: [(f, h) for k, f, h in items if k == KEYS.run(rid, "state")]  # noqa: E731
+        got = mine(frames.wait(lambda items: len(mine(items)) >= n, 30, f"{n} frames"))
+        sc = scalars.wait(lambda items: sum(s["run_id"] == rid for s in items) >= n, 30, "scalars")
+        return {"reply": reply, "run_id": rid, "statuses": statuses_of(statuses.items, rid),
+                "frames": [f for f, _ in got], "hashes": {h for _, h in got},
+                "scalars": [s for s in sc if s["run_id"] == rid], "results": results,
+                "status": svc.client.status(rid)}
+    finally:
+        for c in (statuses, frames, scalars):
+            c.close()
+
+
+# -- queries ---------------------------------------------------------------------------
+
+
+def test_info_and_liveliness(svc):
+    info = svc.client.info()
+    assert info["protocol"] == 1 and info["service"] == "sph-service"
+    assert set(info["effects"]) == set(EFFECTS)
+    assert info["kernels"] == list(KERNELS)
+    assert "paper_collapse" in info["scenes"] and info["workers"] == 2
+    assert {"max_queued", "max_request_bytes", "max_particles", "publish_queue"} <= set(info["limits"])
+    assert info["frame_layout"] == {"magic": "SPHF", "version": 1, "header_bytes": 40}
+    tokens = [r.ok.key_expr for r in svc.session.liveliness().get(KEYS.alive, timeout=5) if r.ok]
+    assert [str(k) for k in tokens] == [KEYS.alive]
+
+
+def test_submit_streams_frames_and_status_transitions(finished_run):
+    rid = finished_run["run_id"]
+    assert finished_run["reply"]["keys"]["state"] == KEYS.run(rid, "state")
+    assert finished_run["statuses"] == ["queued", "running", "done"]
+    frames = finished_run["frames"]
+    metrics = finished_run["results"]["metrics"]
+    assert len(frames) == metrics["frames"] == 6
+    assert finished_run["hashes"] == {run_id_hash(rid)}
+    assert [f.step for f in frames] == sorted(f.step for f in frames)
+    assert frames[-1].time == pytest.approx(0.1) and frames[-1].step == metrics["steps"]
+    assert all(f.positions.shape == (110, 2) for f in frames)
+    assert [s["step"] for s in finished_run["scalars"]] == [f.step for f in frames]
+    st = finished_run["status"]
+    assert st["status"] == "done" and st["progress"] == 1.0 and st["step"] == metrics["steps"]
+    assert st["frames_published"] == 6 and st["run_info"]["n_particles"] == 110
+    assert finished_run["results"]["files"] == {"mcap": "run.mcap", "rrd": "run.rrd", "scene": "scene.toml",
+                                                "metrics": "metrics.json"}
+
+
+def test_recordings_match_what_was_published(svc, finished_run):
+    rid = finished_run["run_id"]
+    published = finished_run["frames"]
+    d = svc.run_dir(rid)
+    assert metrics_file(svc, rid)["status"] == "done"
+    assert tomllib.loads((d / "scene.toml").read_text())["end_time"] == 0.1
+    for rec in (read_mcap(d / "run.mcap"), read_rrd(d / "run.rrd")):
+        assert rec.complete and rec.end["status"] == "done", rec.stopped_reason
+        assert len(rec.frames) == len(published)
+        assert rec.info["n_particles"] == published[-1].positions.shape[0] == 110
+        last, pub = rec.frames[-1], published[-1]
+        assert np.array_equal(last.positions[np.argsort(last.ids)], pub.positions[np.argsort(pub.ids)])
+        assert [f.step for f in rec.frames] == [f.step for f in published]
+
+
+def test_bad_requests_get_error_replies(svc):
+    c = svc.client
+
+    def err(key, body=None, raw=None) -> dict:
+        replies = list(svc.session.get(key, payload=raw if raw is not None else
+                                       (encode_body(body) if body is not None else None), timeout=10))
+        assert len(replies) >= 1 and all(r.err is not None for r in replies)
+        return json.loads(replies[0].err.payload.to_bytes())
+
+    assert err(KEYS.submit) == {"protocol": 1, "error": "bad_request", "field": "scene",
+                                "reason": "a scene is required: a shipped scene's name or a table"}
+    assert err(KEYS.submit, {"scene": "nope"})["field"] == "scene"
+    assert err(KEYS.submit, {"scene": str(configs_dir() / "paper_collapse.toml")})["error"] == "invalid_scene"
+    e = err(KEYS.submit, {"scene": "paper_collapse", "overrides": {"material.sound_speed": -1.0}})
+    assert e["error"] == "invalid_scene" and e["field"] == "material.sound_speed"
+    assert err(KEYS.submit, {"scene": {"name": "x"}})["error"] == "invalid_scene"
+    assert err(KEYS.submit, raw=b'{"scene": "paper_collapse", "protocol": 2}')["error"] == "unsupported_protocol"
+    assert err(KEYS.submit, raw=b"not json")["error"] == "bad_request"
+    assert err(KEYS.run("*", "cancel"))["error"] == "wildcard_refused"
+    assert err(KEYS.run("20000101T000000-000000", "status"))["error"] == "not_found"
+    with pytest.raises(ProtocolError) as exc:
+        c.status("not-a-run")
+    assert exc.value.error == "not_found"
+    big = {"scene": "paper_collapse", "overrides": {"geometry.per_layer": 3000, "geometry.layers": 1000}}
+    assert err(KEYS.submit, big)["field"] == "geometry"
+
+
+def test_inline_scene_runs(svc):
+    table = tomllib.loads((configs_dir() / "paper_collapse.toml").read_text())
+    table["end_time"] = 0.04
+    rid = svc.client.submit(table)["run_id"]
+    st = wait_final(svc.client, rid)
+    assert st["status"] == "done" and st["source"] == "inline" and st["frames"] == 3
+
+
+# -- runs side by side -----------------------------------------------------------------
+
+
+def test_two_runs_at_once(svc):
+    statuses = Collector(svc.session, KEYS.run("*", "status"), status_json)
+    try:
+        a = svc.client.submit("paper_collapse", {"end_time": 0.5})["run_id"]
+        b = svc.client.submit("paper_collapse", {"end_time": 0.5})["run_id"]
+        items = statuses.wait(lambda it: all("done" in statuses_of(it, r) for r in (a, b)), 90, "both done")
+    finally:
+        statuses.close()
+    order = [(s["run_id"], s["status"]) for s in items if s["run_id"] in (a, b)]
+    first_end = min(order.index((r, "done")) for r in (a, b))
+    assert (a, "running") in order[:first_end] and (b, "running") in order[:first_end]
+    ma, mb = (svc.client.results(r)["metrics"] for r in (a, b))
+    assert ma["steps"] == mb["steps"] and ma["final_height"] == pytest.approx(mb["final_height"], rel=1e-9)
+
+
+def test_failed_run_beside_a_good_one(svc):
+    bad = svc.client.submit("paper_collapse", DIVERGING)["run_id"]
+    good = svc.client.submit("paper_collapse", SHORT)["run_id"]
+    unbuildable = svc.client.submit("paper_collapse", {"limits.max_particles": 10, "end_time": 0.1})["run_id"]
+    st_bad, st_good, st_unb = (wait_final(svc.client, r) for r in (bad, good, unbuildable))
+    assert st_good["status"] == "done"
+    assert st_bad["status"] == "failed" and "diverged" in st_bad["reason"]
+    assert st_unb["status"] == "failed" and st_unb["reason"].startswith("build:")
+    assert metrics_file(svc, bad)["status"] == "failed" and metrics_file(svc, unbuildable)["status"] == "failed"
+    assert svc.client.results(unbuildable)["files"] == {"scene": "scene.toml", "metrics": "metrics.json"}
+    rec = read_mcap(svc.run_dir(bad) / "run.mcap")
+    assert rec.complete and rec.end["status"] == "failed"
+    assert any(level == "ERROR" and "diverged" in text for _, level, text in rec.logs)
+    assert any(e["event"].startswith("diverged") and e.get("run_id") == bad for e in svc.events())
+
+
+def test_cancel_running_and_queued_runs(svc):
+    c = svc.client
+    r1, r2, r3 = (c.submit("paper_collapse", LONG) for _ in range(3))
+    assert r3["queue_position"] == 1 and c.status(r3["run_id"])["status"] == "queued"
+    third = c.cancel(r3["run_id"])
+    assert third == {"protocol": 1, "run_id": r3["run_id"], "cancelled": True, "status": "cancelled"}
+    assert metrics_file(svc, r3["run_id"])["status"] == "cancelled"
+    assert not (svc.run_dir(r3["run_id"]) / "run.mcap").exists()
+    for r in (r1, r2):
+        wait_until(lambda: c.status(r["run_id"])["frames"] >= 2, 60, "frames of a running run")
+        assert c.cancel(r["run_id"])["cancelled"] is True
+    for r in (r1, r2):
+        st = wait_final(c, r["run_id"])
+        assert st["status"] == "cancelled" and 0 < st["progress"] < 1
+        rec = read_mcap(svc.run_dir(r["run_id"]) / "run.mcap")
+        assert rec.complete and rec.end["status"] == "cancelled"
+    assert c.cancel(r1["run_id"])["cancelled"] is False
+
+
+def test_stuck_subscriber_does_not_slow_the_run(svc):
+    c = svc.client
+    base = wait_final(c, c.submit("paper_collapse", MANY_FRAMES)["run_id"])
+    assert base["status"] == "done"
+    stuck = subprocess.Popen([sys.executable, "-c", STUCK_SUBSCRIBER, svc.endpoint, KEYS.run("*", "state")],
+                             stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    live = Collector(svc.session, KEYS.run("*", "state"), lambda s: 1)
+    try:
+        assert stuck.stdout.readline().strip() == "ready"
+        st = wait_final(c, c.submit("paper_collapse", MANY_FRAMES)["run_id"])
+    finally:
+        live.close()
+        stuck.kill()
+        stuck.wait()
+    assert st["status"] == "done" and st["frames"] == base["frames"] > 900
+    wall, wall_base = st["metrics"]["wall_time_s"], base["metrics"]["wall_time_s"]
+    assert wall < 3.0 * wall_base + 3.0, (wall, wall_base)
+    assert st["frames_published"] + st["frames_dropped"] == st["frames"]
+    assert len(live.items) > 0  # a healthy subscriber beside the stuck one still gets frames
+
+
+class BlockingPublisher:
+    """A zenoh publisher stand-in whose put() waits until released: a link that is stuck."""
+
+    def __init__(self, blocked: bool = True):
+        self.release = threading.Event()
+        if not blocked:
+            self.release.set()
+        self.entered = threading.Event()
+        self.payloads: list[bytes] = []
+
+    def put(self, payload) -> None:
+        self.entered.set()
+        self.release.wait()
+        self.payloads.append(payload)
+
+    def undeclare(self) -> None:
+        pass
+
+
+def test_a_blocked_publication_never_makes_the_engine_wait():
+    from tests._synthetic import make_frame, make_info
+
+    from sph_service.service.publisher import FramePublisher
+
+    state, scalars = BlockingPublisher(), BlockingPublisher(blocked=False)
+    pub = FramePublisher(state, scalars, "run-a", queue_size=4)
+    info = make_info()
+    frames = [make_frame(info, i) for i in range(20)]
+    pub.on_start(info)
+    pub.on_frame(frames[0])
+    assert state.entered.wait(10)  # the publishing thread is now stuck in put()
+    t0 = time.perf_counter()
+    for f in frames[1:]:
+        pub.on_frame(f)
+    assert time.perf_counter() - t0 < 0.5  # 19 frames handed over without waiting
+    assert pub.dropped == 15  # the queue kept the newest 4
+    state.release.set()
+    pub.on_end("done", {})
+    assert [decode_frame(p).step for p in state.payloads] == [f.step for f in frames[:1] + frames[16:]]
+    assert {decode_header(p).run_id_hash for p in state.payloads} == {run_id_hash("run-a")}
+    assert [json.loads(p)["step"] for p in scalars.payloads] == [f.step for f in frames[:1] + frames[16:]]
+    assert pub.published == 5
+
+
+def test_hydrostatic_check(svc):
+    hydro = pytest.importorskip("sph_service.checks.hydrostatic")
+    from sph_service.scene import load_scene
+
+    overrides = {"geometry.layers": 4, "geometry.per_layer": 4}
+    options = {"min_settle": 0.02, "max_settle": 0.04, "window": 0.01, "samples": 4}
+    reply = svc.client.check_hydrostatic("paper_hydrostatic", overrides, options, timeout=120)
+    assert reply["check"] == "hydrostatic"
+    got = reply["result"]
+    assert set(got.pop("files")) == {"hydrostatic.json", "hydrostatic.png"}
+    assert all((Path(reply["directory"]) / f).is_file() for f in ("hydrostatic.json", "hydrostatic.png"))
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)  # this process's OpenMP threads spin-wait: slow on a shared machine
+    try:
+        want = json_safe(hydro.hydrostatic_check(load_scene("paper_hydrostatic", overrides), **options))
+    finally:
+        numba.set_num_threads(threads)
+    assert set(got) == set(want) and got["n_particles"] == want["n_particles"] == 16
+    assert got["settled_at"] == pytest.approx(want["settled_at"])
+    assert got["surfaces"]["top_centres"]["rms_rel_error"] == pytest.approx(
+        want["surfaces"]["top_centres"]["rms_rel_error"], rel=1e-6)
+    with pytest.raises(ProtocolError) as exc:
+        svc.client.check_hydrostatic("paper_hydrostatic", options={"samples": 0.5})
+    assert exc.value.field == "options.samples"
+
+
+# -- stopping the service --------------------------------------------------------------
+
+
+def _rerun_cli() -> str | None:
+    return shutil.which("rerun", path=os.pathsep.join([str(Path(sys.executable).parent), os.environ["PATH"]]))
+
+
+def test_sigterm_interrupts_runs_and_finishes_recordings(tmp_path):
+    svc = ServiceProcess(tmp_path, workers=1)
+    try:
+        running = svc.client.submit("paper_collapse", LONG)["run_id"]
+        queued = svc.client.submit("paper_collapse", LONG)["run_id"]
+        wait_until(lambda: svc.client.status(running)["frames"] >= 3, 60, "three frames")
+    finally:
+        svc.session.close()
+    svc.proc.send_signal(signal.SIGTERM)
+    assert svc.proc.wait(60) == 0, svc.log_path.read_text()[-3000:]
+    m = metrics_file(svc, running)
+    assert m["status"] == "interrupted" and m["reason"]
+    assert metrics_file(svc, queued)["status"] == "interrupted"
+    d = svc.run_dir(running)
+    mcap, rrd = read_mcap(d / "run.mcap"), read_rrd(d / "run.rrd")
+    for rec in (mcap, rrd):
+        assert rec.complete and rec.end["status"] == "interrupted", rec.stopped_reason
+    assert len(mcap.frames) == len(rrd.frames) == m["frames"] >= 3
+    assert any("interrupted" in text for _, _, text in mcap.logs)
+    assert svc.event("stopped")["clean"] is True
+    rerun = _rerun_cli()
+    if rerun:
+        env = {**os.environ, "HOME": str(tmp_path), "CI": "1"}
+        out = subprocess.run([rerun, "rrd", "verify", str(d / "run.rrd")], capture_output=True, text=True,
+                             env=env, timeout=60)
+        assert out.returncode == 0, out.stderr
+
+
+def test_sigkill_leaves_recordings_readable_up_to_the_last_flush(tmp_path):
+    svc = ServiceProcess(tmp_path, workers=1, flush_interval=0.2)
+    try:
+        rid = svc.client.submit("paper_collapse", LONG)["run_id"]
+        flushed = wait_until(lambda: (f := svc.client.status(rid)["frames_flushed"])
+                             and min(f.values()) >= 3 and f, 60, "three flushed frames")
+    finally:
+        svc.session.close()
+    svc.proc.send_signal(signal.SIGKILL)
+    svc.proc.wait(30)
+    d = svc.run_dir(rid)
+    assert not (d / "metrics.json").exists()
+    for kind, rec in (("mcap", read_mcap(d / "run.mcap")), ("rrd", read_rrd(d / "run.rrd"))):
+        assert not rec.complete and rec.end is None
+        assert len(rec.frames) >= flushed[kind], (kind, len(rec.frames), flushed)
+        steps = [f.step for f in rec.frames]
+        assert steps == sorted(set(steps)) and rec.frames[0].positions.shape == (110, 2)
+
+
+# -- the main job ----------------------------------------------------------------------
+
+
+def test_main_job_starts_a_service_and_stops_it(tmp_path):
+    from sph_service.service.main_job import main_job
+
+    out = io.StringIO()
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    res = main_job("paper_collapse", tmp_path / "rec", overrides={"end_time": 0.04}, endpoint=endpoint,
+                   progress_stream=io.StringIO(), out=out)
+    text = out.getvalue()
+    assert res["status"] == "done" and "starting sph-service serve" in text
+    assert "stopped the service (exit code 0)" in text
+    assert Path(res["directory"]).parent == (tmp_path / "rec").resolve()
+    assert set(res["files"]) == {"mcap", "rrd", "scene", "metrics"}
+    assert json.loads(text[text.index("{"): text.rindex("}") + 1])["status"] == "done"
+
+
+def test_main_job_uses_a_running_service(svc):
+    from sph_service.service.main_job import main_job
+
+    out = io.StringIO()
+    res = main_job("paper_collapse", "unused", overrides={"end_time": 0.04}, endpoint=svc.endpoint,
+                   progress_stream=io.StringIO(), out=out)
+    assert res["status"] == "done" and "using the service" in out.getvalue()
+    assert Path(res["directory"]).parent == svc.recordings.resolve()
