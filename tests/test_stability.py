@@ -1,0 +1,144 @@
+"""Hard cases that must stay numerically stable (issue: accuracy and stability).
+
+Each case runs with both kernel derivatives and asserts: finite values, no grain out
+of the domain or through a wall (the engine raises DivergenceError on either, and we
+check the bounds again), and the energy budget: with the analytic derivative the
+energy the discretisation creates is bounded by a small fraction of the potential
+energy released; with the paper's composite derivative the creation is measured and
+bounded by a stated figure. Sizes are reduced for CI; SPH_FULL=1 runs the full sizes.
+"""
+
+import os
+
+import numpy as np
+import pytest
+
+from sph_service.engine import stepper as st
+from sph_service.engine.simulation import DivergenceError
+
+from ._scenes import cluster, sim_of
+
+FULL = os.environ.get("SPH_FULL") == "1"
+DERIVS = ["analytic", "composite"]
+
+
+def check_sane(sim):
+    assert np.all(np.isfinite(sim.x)) and np.all(np.isfinite(sim.v))
+    assert np.all(sim.x >= sim.dom_lo) and np.all(sim.x <= sim.dom_hi)
+    for i, name in enumerate(sim.meta.wall_names):
+        w = sim.walls[i]
+        if w[st.W_ACTIVE] and name in ("left", "front"):
+            assert np.all(sim.x[:, int(w[0])] >= w[st.W_POS])
+        if w[st.W_ACTIVE] and name in ("right", "back", "gate"):
+            assert np.all(sim.x[:, int(w[0])] <= w[st.W_POS])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("deriv", DERIVS)
+def test_tall_column_settles(deriv):
+    """100 layers (CI: 3 grains wide, 0.3 s); the column stands and stays bounded."""
+    layers = 100
+    sim = sim_of("paper_hydrostatic", kernel__derivative=deriv, geometry__layers=layers,
+                 geometry__per_layer=3 if not FULL else 10, geometry__domain_height=layers * 0.016 * 1.5,
+                 material__sound_speed=200.0)  # eq. 25 needs ~55 m/s for 100 layers
+    sim.advance_to(0.3 if not FULL else 1.0)
+    check_sane(sim)
+    h0 = layers * np.sqrt(3) / 2 * 0.016
+    assert sim.x[:, 1].max() > 0.8 * h0  # it stands, not collapsed or exploded
+    assert sim.energy()["kinetic"] < 1e-2 * sim.n * sim.params[st.P_MASS] * 9.81 * 0.016
+
+
+@pytest.mark.parametrize("deriv", DERIVS)
+@pytest.mark.parametrize("c_s", [18.2, 600.0])
+def test_sound_speed_extremes(deriv, c_s):
+    """c_s at eq. 25's minimum for the paper's column (18.1 m/s) and ten times 60 m/s."""
+    sim = sim_of("paper_collapse", kernel__derivative=deriv, material__sound_speed=c_s,
+                 gate__open_time=0.05, end_time=0.15)
+    sim.advance_to(0.15 if c_s < 100 else 0.06)
+    check_sane(sim)
+
+
+@pytest.mark.parametrize("deriv", DERIVS)
+def test_no_dissipation_at_all(deriv):
+    sim = sim_of("paper_collapse", kernel__derivative=deriv, dissipation__mu=0.0, gate__open_time=0.1)
+    sim.advance_to(0.4)
+    check_sane(sim)
+    e = sim.energy()
+    assert e["work_dissipation"] == 0.0
+    # bound on created energy: analytic <= 5 % of |E0|; composite measured +~20 %, bound 100 %
+    bound = 0.05 if deriv == "analytic" else 1.0
+    assert e["unaccounted"] < bound * abs(sim.energy0["total"])
+
+
+@pytest.mark.parametrize("deriv", DERIVS)
+def test_coincident_grains_and_grain_on_wall(deriv):
+    sim = sim_of("paper_collapse", kernel__derivative=deriv, geometry__coincident_pairs=3,
+                 geometry__on_wall=2, gate__open_time=0.05)
+    sim.advance_to(0.1)
+    check_sane(sim)
+
+
+@pytest.mark.parametrize("deriv", DERIVS)
+def test_overlapping_compressed_packing_expands_without_exploding(deriv):
+    """A 10 x 10 patch compressed 20 %: stored energy ~ c^2 (0.44)^2/2 per kg; speeds stay
+    below the speed that energy could give, sqrt(2 E / M), times a margin of 2."""
+    sim = cluster(derivative=deriv, n=10, compression=0.2, jitter=0.0, box=30.0)
+    sim.initialise()
+    e0 = sim.energy()["total"]
+    sim.advance_to(1.0, max_steps=1500)
+    check_sane(sim)
+    vmax = np.sqrt((sim.v**2).sum(1)).max()
+    v_energy = np.sqrt(2 * e0 / (sim.n * sim.params[st.P_MASS]))
+    limit = 2.0 if deriv == "analytic" else 6.0  # composite creates energy: measured ~3x
+    assert vmax < limit * v_energy
+
+
+@pytest.mark.parametrize("deriv", DERIVS)
+def test_jittered_positions(deriv):
+    sim = sim_of("paper_collapse", kernel__derivative=deriv, geometry__jitter=0.1, gate__open_time=0.1)
+    sim.advance_to(0.3)
+    check_sane(sim)
+
+
+@pytest.mark.parametrize("deriv", DERIVS)
+def test_high_speed_impact_on_wall(deriv):
+    """A 6 x 6 block at 5 m/s into the right wall: no grain crosses it."""
+    sim = sim_of("paper_hydrostatic", kernel__derivative=deriv, geometry__kind="block", geometry__layers=6,
+                 geometry__per_layer=6, geometry__velocity=[5.0, 0.0], geometry__wall_gap=0.05,
+                 material__sound_speed=60.0)
+    sim.advance_to(0.06)
+    check_sane(sim)
+    assert sim.v[:, 0].mean() < 2.0  # it hit the wall and was stopped or turned back
+
+
+@pytest.mark.slow
+def test_long_resting_column_kinetic_energy_bounded():
+    """10^5 steps (CI: 2 x 10^4) of the column relaxed for 0.6 s, relaxation then removed:
+    kinetic energy stays below 0.1 N m g d (it starts at ~1e-9 of that; an energy-creating
+    scheme heats the column to ~0.5 N m g d within 3 s, MODEL.md finding 3)."""
+    steps = 100_000 if FULL else 20_000
+    sim = sim_of("paper_hydrostatic", kernel__derivative="analytic", relaxation__until=0.6)
+    sim.advance_to(0.6)
+    scale = sim.n * sim.params[st.P_MASS] * 9.81 * 0.016
+    ke = []
+    for k in range(10):
+        sim.advance_to(1e3, max_steps=steps // 10)
+        ke.append(sim.energy()["kinetic"])
+    check_sane(sim)
+    assert max(ke) < 0.1 * scale
+
+
+@pytest.mark.parametrize("name,over", [("column_1d", {}), ("collapse_3d", {}),
+                                       ("paper_collapse", {"integrator__precision": "float32"})])
+@pytest.mark.parametrize("deriv", DERIVS)
+def test_1d_3d_and_float32(name, over, deriv):
+    sim = sim_of(name, kernel__derivative=deriv, **over)
+    sim.advance_to(0.1)
+    check_sane(sim)
+
+
+def test_built_to_diverge_stops_with_clear_error():
+    sim = sim_of("paper_collapse")
+    sim.params[st.P_CU] = 2.0  # C_u = 2, beyond what a scene may ask
+    with pytest.raises(DivergenceError, match=r"diverged at step \d+, t = .* grain \d+"):
+        sim.advance_to(2.0)
