@@ -17,7 +17,7 @@ import pytest
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
-from _synthetic import SCENE_TOML, make_frame, make_info
+from ._synthetic import SCENE_TOML, make_frame, make_info
 from sph_service.engine.observer import Frame
 from sph_service.observers.frame_codec import (
     HEADER_SIZE,
