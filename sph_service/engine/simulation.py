@@ -132,6 +132,15 @@ class Simulation:
             if self.energy0 is None:
                 self.energy0 = self.energy()
 
+    def refresh_forces(self):
+        """Re-evaluate densities, pressures and forces at the current state.
+
+        For an input that changed between two ``advance_to`` calls (gravity, gate, wall
+        velocity): without it the first half-kick of the next step would still use the
+        accelerations computed with the old input. Raises DivergenceError."""
+        self.clock[2] = 0.0
+        self.initialise()
+
     def advance_to(self, t_end: float, max_steps: int = 2**62) -> None:
         """Advance until simulated time ``t_end`` [s] (the last step is shortened to land
         on it exactly) or ``max_steps`` steps. Raises DivergenceError."""
