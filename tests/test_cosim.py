@@ -1,0 +1,459 @@
+"""The co-simulation adapter and the FMI 2.0 FMU (docs/cosimulation.md).
+
+The adapter is tested directly first, then the built FMU under fmpy: validation, the
+paper's collapse against a direct engine run, communication-step independence, FMU
+state, divergence and refused values. Times are shortened from the paper's protocol
+(settle 0.6 s) to keep the file fast; the scene structure is the shipped one, so
+numba compiles it once.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sph_service.build import build_simulation
+from sph_service.cosim import CoSimError, CoSimulation, StepDiverged, describe, markdown_table
+from sph_service.cosim.variables import OUTPUTS, VARIABLES
+from sph_service.engine import metrics as mx
+from sph_service.engine import stepper as st
+from sph_service.runner import frame_scalars
+from sph_service.scene import load_scene
+
+SCENE = "paper_collapse"
+D = 0.016  # grain diameter of the paper's scene [m]
+SETTLE = 0.06  # settling time = gate opening of the FMU runs [s]
+STOP = 0.16  # end of the FMU runs [s]: 0.1 s of collapse
+DOCS = Path(__file__).resolve().parents[1] / "docs" / "cosimulation.md"
+
+
+def started(**parameters) -> CoSimulation:
+    cs = CoSimulation(SCENE, **parameters)
+    cs.exit_initialisation()
+    return cs
+
+
+# ====================================================================== the adapter
+def test_variables_table_drives_the_docs():
+    names = [v.name for v in VARIABLES]
+    assert len(names) == len(set(names))
+    for v in VARIABLES:
+        assert v.unit and v.description, v.name
+        assert v.causality in ("parameter", "input", "output")
+        assert (v.start is None) == (v.causality == "output"), v.name
+    json.dumps(describe())  # a remote master gets it as JSON
+    assert markdown_table() in DOCS.read_text(), "regenerate the table: sph-service fmu variables --markdown"
+
+
+def test_steps_land_exactly_on_communication_points():
+    cs = started(settling_time=0.01)
+    assert cs.get("sim_time") == 0.0
+    t, steps = 0.0, 0
+    for h in (0.0013, 0.007, 0.0005, 0.011, 0.02, 1e-6):
+        cs.do_step(t, h)
+        t = t + h
+        assert cs.time == t and cs.get("sim_time") == t  # bit for bit
+        assert cs.get("steps") > steps
+        steps = cs.get("steps")
+    # the settling time inside a step is landed on too (relaxation ends there)
+    assert cs.sim.params[st.P_RELAX_UNTIL] == 0.01
+    with pytest.raises(CoSimError, match="starts at"):
+        cs.do_step(t + 0.001, 0.001)
+    with pytest.raises(CoSimError, match="h > 0"):
+        cs.do_step(t, 0.0)
+
+
+def test_gate_opening_releases_the_column_only_after_settling():
+    cs = started(settling_time=0.03)
+    runout0 = cs.get("runout")
+    cs.set("gate_opening", 1.0)  # asked at once, in effect from the settling time
+    for _ in range(3):
+        cs.do_step(cs.time, 0.01)
+        assert cs.get("runout") < runout0 + 0.01 * D
+    assert not cs.sim.gate_open  # at t = 0.03: it opens with the next step
+    for _ in range(8):
+        cs.do_step(cs.time, 0.01)
+    assert cs.sim.gate_open
+    assert cs.get("runout") > runout0 + 0.5 * D
+    assert cs.get("com_x") > cs.sim.meta.column_width / 2 + 0.05 * D
+
+    partial = started(settling_time=0.0)
+    partial.set("gate_opening", 0.25)
+    partial.do_step(0.0, 0.001)
+    gate = partial.sim.walls[partial.sim.meta.gate_index]
+    assert gate[st.W_ACTIVE] == 1.0 and gate[st.W_YLOW] == pytest.approx(0.25 * partial.sim.dom_hi[1])
+
+
+def test_tilt_gravity_and_wall_inputs_take_effect():
+    cs = started(settling_time=0.0)
+    cs.set("gate_opening", 1.0)
+    for _ in range(4):
+        cs.do_step(cs.time, 0.01)
+    state = cs.get_state()
+    tau, theta = 0.02, 30.0
+    moved = {}
+    for tilt in (0.0, theta, -theta):
+        cs.set_state(state)
+        cs.set("tilt_angle", tilt)
+        v0 = cs.sim.v[:, 0].mean()
+        x0 = cs.get("com_x")
+        for _ in range(4):
+            cs.do_step(cs.time, tau / 4)
+        moved[tilt] = (cs.get("com_x") - x0, cs.sim.v[:, 0].mean() - v0)
+        a = math.radians(tilt)
+        assert cs.sim.params[st.P_G0 : st.P_G0 + 2] == pytest.approx([9.81 * math.sin(a), -9.81 * math.cos(a)])
+    # mean horizontal acceleration from the tilt: g sin(theta), less what walls and floor take
+    free = 9.81 * math.sin(math.radians(theta)) * tau
+    for sign in (1.0, -1.0):
+        dv = sign * (moved[sign * theta][1] - moved[0.0][1])
+        dx = sign * (moved[sign * theta][0] - moved[0.0][0])
+        assert 0.3 * free < dv < 1.1 * free
+        assert 0.3 * free * tau / 2 < dx < 1.1 * free * tau / 2
+
+    cs.set_state(state)
+    cs.set("gravity_y", -19.62)
+    cs.do_step(cs.time, 0.001)
+    assert cs.sim.params[st.P_G0 + 1] == -19.62
+
+    piston = started(settling_time=0.0, moving_wall="right")
+    right = piston.sim.meta.wall_names.index("right")
+    x_wall = float(piston.sim.walls[right, st.W_POS])
+    piston.set("wall_velocity", -1.5)
+    piston.do_step(0.0, 0.01)
+    assert piston.sim.walls[right, st.W_POS] == pytest.approx(x_wall - 0.015, abs=1e-12)
+
+
+def test_outputs_are_the_engines_own_metrics():
+    cs = started(settling_time=0.0)
+    cs.set("gate_opening", 1.0)
+    cs.do_step(0.0, 0.05)
+    sim, out = cs.sim, cs.outputs()
+    sc = frame_scalars(sim)
+    x = sim.x
+    assert out["sim_time"] == sim.time == 0.05
+    assert out["kinetic_energy"] == sim.energy()["kinetic"] == sc["kinetic_energy"] > 0
+    assert out["runout"] == mx.runout(x, D)
+    assert out["deposit_front"] == mx.deposit_front(x, D)[0]
+    assert out["height"] == mx.height(x, D)
+    assert out["max_speed"] == sc["max_speed"]
+    assert out["max_bottom_pressure"] == sim.bp[: sim.n_fixed].max() > 0
+    assert (out["com_x"], out["com_y"]) == pytest.approx(tuple(x.mean(axis=0)), rel=1e-15)
+    assert out["n_particles"] == sim.n == 110 and out["steps"] == sim.step and out["diverged"] is False
+    assert set(out) == {v.name for v in OUTPUTS}
+
+
+def test_state_round_trip_continues_bit_identically():
+    cs = started(settling_time=0.0)
+    cs.set("gate_opening", 1.0)
+    cs.do_step(0.0, 0.03)
+    state = cs.get_state()
+    cs.do_step(0.03, 0.02)
+    first = cs.outputs()
+    x_first = cs.sim.x.copy()
+    cs.set_state(state)
+    assert cs.time == 0.03
+    cs.do_step(0.03, 0.02)
+    assert cs.outputs() == first
+    assert np.array_equal(cs.sim.x, x_first)
+    other = CoSimulation("paper_hydrostatic")
+    with pytest.raises(CoSimError, match="state is of scene"):
+        other.set_state(state)
+
+
+def test_divergence_rolls_back_and_names_the_cause():
+    cs = started(settling_time=0.0)
+    cs.do_step(0.0, 0.01)
+    before = cs.outputs()
+    cs.set("gravity_y", -5000.0)  # a valid input the grains cannot survive: through the floor
+    with pytest.raises(StepDiverged, match=r"diverged at step \d+, t = .* grain \d+: grain left the domain") as info:
+        cs.do_step(0.01, 0.02)
+    assert info.value.time == 0.01 and cs.time == 0.01
+    assert cs.get("diverged") is True
+    after = cs.outputs()
+    assert after.pop("diverged") is True and before.pop("diverged") is False
+    assert after == before
+    cs.set("gravity_y", -9.81)
+    cs.do_step(0.01, 0.01)
+    assert cs.get("diverged") is False and cs.time == 0.02
+
+
+def test_invalid_values_are_refused_and_not_taken():
+    cs = CoSimulation(SCENE, settling_time=0.0)
+    for name, value, why in [
+        ("gate_opening", 1.5, "above the maximum"),
+        ("gate_opening", float("nan"), "finite"),
+        ("tilt_angle", -120.0, "below the minimum"),
+        ("gravity_y", "down", "expected a number"),
+        ("no_such", 1.0, "no such variable"),
+        ("runout", 1.0, "output"),
+        ("scene", 3, "expected a string"),
+    ]:
+        with pytest.raises(CoSimError, match=why):
+            cs.set(name, value)
+    cs.exit_initialisation()
+    assert cs.get("gate_opening") == 0.0 and cs.get("tilt_angle") == 0.0
+    with pytest.raises(CoSimError, match="fixed after initialisation"):
+        cs.set("sound_speed", 30.0)
+    with pytest.raises(CoSimError, match="exceeds the sound speed"):
+        cs.set("wall_velocity", 61.0)
+    cs.set("gate_opening", 0.5)
+    cs.do_step(0.0, 0.001)
+    with pytest.raises(CoSimError, match="cannot be lowered"):
+        cs.set("gate_opening", 0.2)
+    with pytest.raises(CoSimError, match="not an input"):
+        cs.step({"tilt_angle": 5.0, "sound_speed": 1.0}, 0.001)
+    assert cs.get("tilt_angle") == 0.0  # nothing of a refused step() was taken
+    for params, why in [
+        ({"scene": "no_such_scene"}, "unknown shipped scene"),
+        ({"scene": "collapse_3d"}, "2D scenes"),
+        ({"overrides": "material.sound_speed=-1"}, "sound_speed"),
+        ({"moving_wall": "roof"}, "no wall 'roof'"),
+    ]:
+        bad = CoSimulation(**{"scene": SCENE, **params})
+        bad.values["wall_velocity"] = 0.1 if "moving_wall" in params else 0.0
+        with pytest.raises(CoSimError, match=why):
+            bad.exit_initialisation()
+
+
+# ====================================================================== the FMU
+fmpy = pytest.importorskip("fmpy")
+pytest.importorskip("pythonfmu")
+from fmpy import extract, read_model_description, simulate_fmu  # noqa: E402
+from fmpy.fmi1 import FMICallException  # noqa: E402
+from fmpy.fmi2 import fmi2LastSuccessfulTime  # noqa: E402
+from fmpy.simulation import instantiate_fmu  # noqa: E402
+from fmpy.validation import validate_fmu  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def fmu(tmp_path_factory):
+    from sph_service.fmu.cli import main
+
+    out = tmp_path_factory.mktemp("fmu")
+    assert main(["fmu", "build", "-o", str(out)]) == 0
+    return out / "SphGranular.fmu"
+
+
+def gate_signal(t_open):
+    return np.array([(0.0, 0.0), (t_open, 1.0)], dtype=[("time", np.float64), ("gate_opening", np.float64)])
+
+
+def run_fmu(path, h, **kw):
+    log = []
+    result = simulate_fmu(
+        str(path), start_time=0.0, stop_time=STOP, output_interval=h, input=gate_signal(SETTLE),
+        start_values={"scene": SCENE, "settling_time": SETTLE}, debug_logging=True,
+        logger=lambda *args: log.append(args), **kw,
+    )  # fmt: skip
+    return result, log
+
+
+@pytest.fixture(scope="module")
+def collapse_runs(fmu):
+    return {h: run_fmu(fmu, h)[0] for h in (0.001, 0.02)}
+
+
+class Slave:
+    """A step-by-step fmpy master of the FMU, collecting the FMI log."""
+
+    def __init__(self, path, log=None, **start):
+        self.md = read_model_description(str(path))
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.log = [] if log is None else log
+        self.fmu = instantiate_fmu(extract(str(path)), self.md, "CoSimulation", debug_logging=True,
+                                   logger=lambda *args: self.log.append((args[2], args[4].decode())))  # fmt: skip
+        self.fmu.setupExperiment(startTime=0.0)
+        self.fmu.enterInitializationMode()
+        for name, value in start.items():
+            self.set(name, value)
+        self.fmu.exitInitializationMode()
+        self.t = 0.0
+
+    def set(self, name, value):
+        if isinstance(value, str):
+            self.fmu.setString([self.vr[name]], [value])
+        else:
+            self.fmu.setReal([self.vr[name]], [float(value)])
+
+    def get(self, *names):
+        return self.fmu.getReal([self.vr[n] for n in names])
+
+    def step(self, h):
+        self.fmu.doStep(self.t, h)
+        self.t += h
+
+    def close(self):
+        self.fmu.terminate()
+        self.fmu.freeInstance()
+
+
+def test_fmu_validates_with_units_and_state_capability(fmu):
+    assert validate_fmu(str(fmu)) == []
+    md = read_model_description(str(fmu))
+    assert md.coSimulation.modelIdentifier == "SphGranular"
+    assert md.coSimulation.canGetAndSetFMUstate and md.coSimulation.canSerializeFMUstate
+    by_name = {v.name: v for v in md.modelVariables}
+    assert by_name["runout"].unit == "m" and by_name["tilt_angle"].unit == "deg"
+    assert len(md.outputs) == len(md.initialUnknowns) == len(OUTPUTS)
+
+
+def test_fmu_collapse_equals_a_direct_engine_run(collapse_runs):
+    """fmpy drives the paper's collapse with the gate opened at SETTLE; the direct run
+    makes the same engine calls (advance to each communication point; at SETTLE remove
+    the gate and re-evaluate forces): the outputs agree to round-off."""
+    fmu_out = collapse_runs[0.001]
+    assert fmu_out["time"][-1] == pytest.approx(STOP)
+    scene = load_scene(SCENE, {"gate.open_time": 100.0, "relaxation.until": SETTLE})
+    sim = build_simulation(scene)
+    sim.initialise()
+    rows = []
+    for t in fmu_out["time"]:
+        if t > 0.0:
+            if sim.time >= SETTLE and sim.walls[sim.meta.gate_index, st.W_ACTIVE]:
+                sim.set_gate_lift(float(sim.dom_hi[-1]))
+                sim.refresh_forces()
+            sim.advance_to(t)
+        rows.append([sim.time, sim.energy()["kinetic"], mx.runout(sim.x, D), mx.height(sim.x, D),
+                     sim.x[:, 0].mean(), sim.x[:, 1].mean(), sim.bp[: sim.n_fixed].max(), sim.step])  # fmt: skip
+    direct = np.array(rows)
+    names = ["sim_time", "kinetic_energy", "runout", "height", "com_x", "com_y", "max_bottom_pressure", "steps"]
+    through_fmu = np.column_stack([fmu_out[n] for n in names])
+    assert direct[-1, 2] > direct[0, 2] + 0.5 * D  # the column did collapse
+    np.testing.assert_allclose(through_fmu, direct, rtol=1e-12, atol=1e-300)
+
+
+def test_fmu_outputs_independent_of_the_communication_step(collapse_runs):
+    """1 ms and 20 ms communication steps give different CFL sub-step sequences (each
+    communication point shortens one sub-step), so the trajectories differ by the
+    integrator's truncation error, about 1e-8 relative; granular flow is chaotic and
+    amplifies that after the gate opens, as it amplifies a 1e-12 m displacement of one
+    grain (docs/cosimulation.md has the measurements). Tolerances, in grain diameters d
+    and in N m g d for the kinetic energy: settled column 1e-3 d and 1e-4; first 0.1 s
+    of the collapse: centre of mass 0.05 d, height 0.1 d, runout and deposit front
+    0.5 d (single grains at the front), kinetic energy 0.03."""
+    fine, coarse = collapse_runs[0.001], collapse_runs[0.02]
+    common = np.intersect1d(np.round(fine["time"], 9), np.round(coarse["time"], 9))
+    assert len(common) == round(STOP / 0.02) + 1
+    pick = lambda r: np.isin(np.round(r["time"], 9), common)  # noqa: E731
+    f, c = fine[pick(fine)], coarse[pick(coarse)]
+    assert np.array_equal(f["sim_time"], c["sim_time"])
+    scale = 110 * 2600.0 * D**2 * 9.81 * D  # N m g d [J/m]
+    settled = c["time"] <= SETTLE
+    for name, tol in (("com_x", 0.05), ("com_y", 0.05), ("height", 0.1), ("runout", 0.5), ("deposit_front", 0.5)):
+        diff = np.abs(f[name] - c[name]) / D
+        assert diff[settled].max() < 1e-3, name
+        assert diff.max() < tol, name
+    diff = np.abs(f["kinetic_energy"] - c["kinetic_energy"]) / scale
+    assert diff[settled].max() < 1e-4
+    assert diff.max() < 0.03
+    assert c["runout"][-1] > c["runout"][0] + 0.5 * D
+
+
+def test_fmu_state_rollback_and_serialisation(fmu):
+    m = Slave(fmu, settling_time=0.0)
+    m.set("gate_opening", 1.0)
+    m.step(0.02)
+    state = m.fmu.getFMUstate()
+    blob = m.fmu.serializeFMUstate(state)
+    names = ("sim_time", "kinetic_energy", "runout", "com_x")
+    m.step(0.01)
+    m.step(0.01)
+    ahead = m.get(*names)
+    m.fmu.setFMUstate(state)
+    m.t = 0.02
+    assert m.get(*names)[0] == 0.02
+    m.step(0.01)
+    m.step(0.01)
+    assert m.get(*names) == ahead
+    restored = m.fmu.deSerializeFMUstate(blob)
+    m.fmu.setFMUstate(restored)
+    m.t = 0.02
+    m.step(0.01)
+    m.step(0.01)
+    assert m.get(*names) == ahead
+    m.fmu.freeFMUstate(state)
+    m.fmu.freeFMUstate(restored)
+    m.close()
+
+
+def test_fmu_divergence_is_a_discard_with_the_reason_logged(fmu):
+    m = Slave(fmu, settling_time=0.0)
+    m.step(0.01)
+    m.set("gravity_y", -5000.0)
+    with pytest.raises(FMICallException) as info:
+        m.fmu.doStep(0.01, 0.02)
+    assert info.value.status == 2  # fmi2Discard: the step was not taken
+    errors = [msg for status, msg in m.log if status == 3]
+    assert any("diverged at step" in e and "grain left the domain" in e and "rolled back" in e for e in errors)
+    assert m.fmu.getRealStatus(fmi2LastSuccessfulTime) == 0.01
+    assert m.get("sim_time") == [0.01] and m.fmu.getBoolean([m.vr["diverged"]]) == [True]
+    m.set("gravity_y", -9.81)  # the master changes its input and retries
+    m.step(0.01)
+    assert m.get("sim_time") == [0.02] and m.fmu.getBoolean([m.vr["diverged"]]) == [False]
+    m.close()
+
+    # fmpy's own loop stops at the last good point and the process lives on
+    signal = np.array([(0.0, -9.81), (0.02, -5000.0)], dtype=[("time", np.float64), ("gravity_y", np.float64)])
+    log = []
+    result = simulate_fmu(str(fmu), stop_time=0.1, output_interval=0.01, input=signal, debug_logging=True,
+                          start_values={"settling_time": 0.0}, logger=lambda *a: log.append(a))  # fmt: skip
+    assert result["time"][-1] == pytest.approx(0.02)
+    assert any(a[2] == 3 and b"grain left the domain" in a[4] for a in log)
+
+
+def test_fmu_refuses_invalid_values_with_a_logged_reason(fmu):
+    m = Slave(fmu, settling_time=0.0)
+    m.set("gate_opening", 2.0)
+    assert any(s == 3 and "refused: gate_opening" in msg and "maximum 1" in msg for s, msg in m.log)
+    with pytest.raises(FMICallException) as info:
+        m.fmu.doStep(0.0, 0.01)
+    assert info.value.status == 2
+    assert any("step refused: gate_opening" in msg for s, msg in m.log)
+    m.set("gate_opening", 1.0)  # a valid value lifts the refusal
+    m.step(0.01)
+    assert m.get("sim_time") == [0.01]
+    m.close()
+
+    log = []
+    with pytest.raises(FMICallException) as info:
+        Slave(fmu, log=log, scene="no_such_scene")
+    assert info.value.status == 4  # fmi2Fatal from exitInitializationMode: nothing to run
+    assert any(s == 3 and "unknown shipped scene 'no_such_scene'" in msg for s, msg in log)
+
+
+def test_fmu_runs_in_a_c_master_with_libpython_preloaded(fmu, tmp_path):
+    """docs/cosimulation.md's recipe for non-Python masters, run for real."""
+    import shutil
+    import site
+    import subprocess
+    import sysconfig
+    import zipfile
+
+    cc = shutil.which("cc") or shutil.which("gcc")
+    libpython = Path(sysconfig.get_config_var("LIBDIR") or "") / (sysconfig.get_config_var("INSTSONAME") or "")
+    if cc is None or not sysconfig.get_config_var("Py_ENABLE_SHARED") or not libpython.is_file():
+        pytest.skip("needs a C compiler and a shared libpython")
+    master = tmp_path / "fmi2_master"
+    subprocess.run([cc, "-o", str(master), str(DOCS.parent / "examples" / "fmi2_master.c"), "-ldl"], check=True)
+    unzipped = tmp_path / "fmu"
+    zipfile.ZipFile(fmu).extractall(unzipped)
+    md = read_model_description(str(fmu))
+    vr = {v.name: str(v.valueReference) for v in md.modelVariables}
+    names = ("settling_time", "gate_opening", "sim_time", "runout")
+    args = [str(master), str(unzipped), md.guid] + [vr[n] for n in names]
+    env = {k: v for k, v in os.environ.items() if not k.startswith("PYTHON")}
+    env["PYTHONPATH"] = site.getsitepackages()[0]
+    bare = subprocess.run(args, env=env, capture_output=True, text=True, timeout=120)
+    assert bare.returncode == 1 and "undefined symbol" in bare.stderr
+    env["LD_PRELOAD"] = str(libpython)
+    run = subprocess.run(args, env=env, capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    lines = run.stdout.splitlines()
+    assert len(lines) == 10 and lines[-1].startswith("t = 0.100 s  sim_time = 0.100000 s")
+    assert float(lines[-1].split("runout = ")[1].split()[0]) > 0.169  # the gate opened at 0.02 s
+    assert "scene paper_collapse: 110 grains" in run.stderr
