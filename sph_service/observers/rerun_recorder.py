@@ -79,6 +79,7 @@ class RerunRecorder(FlushingRecorder):
     flush_interval_s: wall-clock seconds between blocking flushes at most (checked on
     each observer call); 0 flushes on every call.
     pressure_max: fixed colour scale [Pa]; None uses the running maximum.
+    spawn: also stream to a rerun viewer spawned on this machine (a live watch).
     Not thread-safe: rerun's timeline cursor is per thread, call from one thread.
     """
 
@@ -91,6 +92,7 @@ class RerunRecorder(FlushingRecorder):
         *,
         pressure_max: float | None = None,
         record_velocities: bool = True,
+        spawn: bool = False,
     ):
         super().__init__(flush_interval_s)
         self.path = os.fspath(path)
@@ -99,6 +101,7 @@ class RerunRecorder(FlushingRecorder):
         self._fixed_p_max = pressure_max
         self._p_max = 0.0
         self.record_velocities = bool(record_velocities)
+        self.spawn = bool(spawn)
         self._rec: rr.RecordingStream | None = None
         self._info: RunInfo | None = None
         self._walls: tuple[Wall, ...] | None = None
@@ -111,7 +114,11 @@ class RerunRecorder(FlushingRecorder):
         self._info = info
         rid = self.recording_id or info.run_id
         rec = rr.RecordingStream(self.application_id, recording_id=rid)
-        rec.save(self.path)
+        if self.spawn:  # a live viewer and the file, both from the first record on
+            rr.spawn(connect=False)
+            rec.set_sinks(rr.GrpcSink(), rr.FileSink(self.path))
+        else:
+            rec.save(self.path)
         self._rec = rec
         self._started = True
         info_json = json.dumps(run_info_to_dict(info))
