@@ -73,30 +73,38 @@ def cmd_submit(args) -> int:
     from sph_service.clients.submit import follow_run, format_metrics, has_display, scene_argument
     from sph_service.protocol import Client, Keys
 
-    scene = scene_argument(args.scene)
+    if (args.scene is None) == (args.attach is None):
+        raise ValueError("give a SCENE to submit, or --attach RUN_ID to follow a run already submitted")
+    scene = scene_argument(args.scene) if args.scene else None
     keys = Keys(args.prefix)
     with service_session(args, args.service_timeout) as session:
         client = Client(session, keys)
+        if args.attach:
+            start = lambda: client.status(args.attach)  # noqa: E731 -- raises not_found verbatim
+        else:
+            start = lambda: client.submit(scene, args.overrides)  # noqa: E731
         if not (args.wait or args.watch):
-            reply = client.submit(scene, args.overrides)
-            print(f"submitted {reply['run_id']} ({reply.get('scene')}), queue position {reply.get('queue_position')}")
+            reply = start()
+            print(f"{'submitted' if scene else 'run'} {reply['run_id']} ({reply.get('scene')}): "
+                  f"{reply.get('status')}, queue position {reply.get('queue_position')}")
             for leaf, key in (reply.get("keys") or {}).items():
                 print(f"  {leaf:<8} {key}")
             return 0
         watch_file = args.watch_file
         if args.watch == "rerun" and watch_file is None and not has_display():
-            watch_file = Path(f"{args.scene if isinstance(scene, str) else Path(args.scene).stem}-live.rrd")
+            watch_file = Path(f"{args.attach or Path(args.scene).stem}-live.rrd")
             print(f"no display: live frames go to {watch_file}", file=sys.stderr)
-        _, status = follow_run(session, client, keys, lambda: client.submit(scene, args.overrides),
-                               progress=args.wait and args.watch != "summary", watch=args.watch,
-                               watch_file=watch_file)
+        _, status = follow_run(session, client, keys, start, progress=args.wait and args.watch != "summary",
+                               watch=args.watch, watch_file=watch_file)
         results = client.results(status["run_id"])
         print(format_metrics(results))
         return 0 if results.get("status") == "done" else EXIT_RUN_NOT_DONE
 
 
 def add_submit_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("scene", help="a shipped scene's name (see `sph-service scenes`) or a local TOML file (sent inline)")
+    p.add_argument("scene", nargs="?",
+                   help="a shipped scene's name (see `sph-service scenes`) or a local TOML file (sent inline)")
+    p.add_argument("--attach", metavar="RUN_ID", help="follow a run already submitted instead (with --wait/--watch)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scene field, e.g. --set end_time=0.5 (repeatable; TOML values)")
     p.add_argument("--wait", action="store_true",

@@ -126,7 +126,8 @@ class LiveView:
 def follow_run(session: zenoh.Session, client: Client, keys: Keys, submit: Callable, *, progress: bool,
                watch: str | None, watch_file: Path | None, out: TextIO = sys.stdout,
                err: TextIO = sys.stderr) -> tuple[dict, dict]:
-    """Submit through ``submit()`` (returns the submit reply) and follow the run to its end.
+    """Submit through ``submit()`` (returns the submit reply, or a status body to follow a
+    run already submitted) and follow the run to its end.
 
     progress: draw a tqdm bar of simulated time; watch: None, "rerun" or "summary".
     Returns (submit reply, final status body).
@@ -143,7 +144,8 @@ def follow_run(session: zenoh.Session, client: Client, keys: Keys, submit: Calla
         reply = submit()
         run_id = reply["run_id"]
         tag = run_id_hash(run_id)
-        print(f"submitted {run_id} ({reply.get('scene')}), queue position {reply.get('queue_position')}", file=out)
+        print(f"run {run_id} ({reply.get('scene')}): {reply.get('status')}, "
+              f"queue position {reply.get('queue_position')}", file=out)
         if watch == "rerun":
             view = LiveView(watch_file or Path(f"{run_id}-live.rrd"), spawn=watch_file is None)
         status = client.status(run_id)
