@@ -125,18 +125,36 @@ def cmd_hydrostatic(args) -> int:
     from sph_service.clients.connection import service_session
     from sph_service.clients.hydrostatic import write_plot
     from sph_service.clients.submit import scene_argument
-    from sph_service.protocol import Client, Keys
+    from sph_service.protocol import Keys, request
 
     scene = scene_argument(args.scene)
+    body = {"scene": scene, "overrides": args.overrides, "options": _check_options(args.options)}
     with service_session(args, args.service_timeout) as session:
         print(f"asking the service for the hydrostatic check of {args.scene} ...", file=sys.stderr)
-        reply = Client(session, Keys(args.prefix)).check_hydrostatic(scene, args.overrides, timeout=args.timeout)
+        reply = request(session, Keys(args.prefix).check_hydrostatic, {k: v for k, v in body.items() if v},
+                        timeout=args.timeout)
     report = reply.get("result", reply)
     print(format_report(report))
     args.png.parent.mkdir(parents=True, exist_ok=True)
     write_plot(report, args.png, scene, args.overrides)
     print(f"  wrote {args.png}")
     return 0
+
+
+def _check_options(pairs: list[str]) -> dict:
+    """``["min_settle=0.1", "samples=10"]`` -> ``{"min_settle": 0.1, "samples": 10}``."""
+    import json
+
+    out = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key:
+            raise ValueError(f"--option wants KEY=VALUE, got {pair!r}")
+        try:
+            out[key.strip()] = json.loads(value)
+        except ValueError:
+            raise ValueError(f"--option {key}: {value!r} is not a number") from None
+    return out
 
 
 def add_hydrostatic_arguments(p: argparse.ArgumentParser) -> None:
@@ -146,6 +164,9 @@ def add_hydrostatic_arguments(p: argparse.ArgumentParser) -> None:
                    help=f"a shipped scene's name or a local TOML file (default {DEFAULT_SCENE})")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scene field (repeatable)")
+    p.add_argument("--option", dest="options", action="append", default=[], metavar="KEY=VALUE",
+                   help="a parameter of the check, sent as the request's options: min_settle, max_settle, "
+                        "window [s], samples, ke_tol, p_tol (repeatable; needs a service that takes them)")
     p.add_argument("--png", type=Path, default=Path("hydrostatic.png"),
                    help="where to write the pressure-versus-depth plot (default ./hydrostatic.png)")
     p.add_argument("--timeout", type=float, default=900.0, metavar="S",
