@@ -6,6 +6,7 @@
     sph-service serve ...          (the zenoh service)
     sph-service main-job ...       (the paper's collapse through the service)
     sph-service fmu build ...      (the FMI 2.0 co-simulation FMU)
+    sph-service submit | hydrostatic | replay ...   (clients of a running service)
 """
 
 from __future__ import annotations
@@ -156,13 +157,20 @@ def _mount_optional(sub):
         add_fmu_parser(sub)
     except ImportError:
         pass
+    try:
+        from .clients.cli import add_client_parsers
+
+        add_client_parsers(sub)
+    except ImportError:
+        pass
 
 
 def main(argv=None) -> int:
     _set_numba_cache()
     parser = build_parser()
     args = parser.parse_args(argv)
-    return int(args.func(args) or 0)
+    handler = getattr(args, "func", None) or args.handler
+    return int(handler(args) or 0)
 
 
 if __name__ == "__main__":
