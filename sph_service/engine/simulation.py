@@ -97,6 +97,13 @@ class Simulation:
         self.tmp_sca = np.zeros(n, dtype=f)
         self.tmp_id = np.zeros(n, dtype=np.int64)
         self.bin_acc = np.zeros((max(n_fixed, 1), 5), dtype=np.float64)
+        # the grains' x (and u, rho, p) in cell order, for the neighbour loops
+        self._xs = np.zeros((n, dim), dtype=f)
+        self._vs = np.zeros((n if spec.dissipation else 0, dim), dtype=f)
+        self._rs = np.zeros(n if spec.pressure else 0, dtype=f)
+        self._ps = np.zeros(n if spec.pressure else 0, dtype=f)
+        self._pos_of = np.zeros(n, dtype=np.int64)
+        self._flag = np.zeros(n, dtype=np.int64)  # per-grain divergence codes
         self.clock = np.zeros(3, dtype=np.float64)  # t [s], step, forces initialised
         self.acc = np.zeros(st.N_ACC, dtype=np.float64)
         self.status = np.zeros(4, dtype=np.int64)
@@ -122,6 +129,7 @@ class Simulation:
             g.origin, 1.0 / g.cell, g.shape, g.strides, g.offsets,
             self.cell_of, self.cell_start, self.order, self.bcell_of, self.bcell_start, self.border,
             self.tmp_vec, self.tmp_sca, self.tmp_id, self.bin_acc,
+            self._xs, self._vs, self._rs, self._ps, self._pos_of, self._flag,
             self.clock, self.acc, self.status, float(t_end), int(max_steps),
         )  # fmt: skip
 

@@ -133,6 +133,7 @@ def make_stepper(spec: StepperSpec):
         origin, inv_cell, shape, strides, offsets,
         cell_of, cell_start, order, bcell_of, bcell_start, border,
         tmp_vec, tmp_sca, tmp_id, bin_acc,
+        xs, vs, rs, ps, pos_of, flag,
         clock, acc, status, t_end, max_steps,
     ):  # fmt: skip
         n = x.shape[0]
@@ -154,6 +155,7 @@ def make_stepper(spec: StepperSpec):
         rho_max = params[P_RHO_MAX]
         gate = int(params[P_GATE_INDEX])
         tiny2 = (1e-12 * h) ** 2
+        n_off = offsets.shape[0]
 
         t = clock[0]
         step = int(clock[1])
@@ -161,6 +163,8 @@ def make_stepper(spec: StepperSpec):
         steps_done = 0
         n_b = n_fixed
         status[0] = OK
+        # max |u|^2 for the CFL step: here once, then in the fused end-of-step pass
+        vmax2 = max_speed2(v, n)
 
         while True:
             dt = 0.0
@@ -168,13 +172,6 @@ def make_stepper(spec: StepperSpec):
                 if steps_done >= max_steps or t >= t_end:
                     break
                 # ---- CFL step (MODEL.md: dt = C_u d / (c_s + max |u|)) -------------
-                vmax2 = 0.0
-                for i in range(n):
-                    s2 = 0.0
-                    for k in range(DIM):
-                        s2 += v[i, k] * v[i, k]
-                    if s2 > vmax2:
-                        vmax2 = s2
                 dt = cu * d / (c + math.sqrt(vmax2))
                 if t + dt >= t_end * (1.0 - 1e-14) or t + dt >= t_end:
                     dt = t_end - t
@@ -206,10 +203,10 @@ def make_stepper(spec: StepperSpec):
                             )
                             if walls[gate, W_YLOW] > dom_hi[VERT]:
                                 walls[gate, W_ACTIVE] = 0.0
-                # ---- drift, with crossing and domain checks ------------------------
-                bad = -1
-                bad_code = OK
-                for i in range(n):
+                # ---- drift, with crossing and domain checks (a code per grain) -----
+                n_bad = 0
+                for i in prange(n):
+                    code = OK
                     for k in range(DIM):
                         xo = x[i, k]
                         x[i, k] = xo + dt * v[i, k]
@@ -223,21 +220,32 @@ def make_stepper(spec: StepperSpec):
                             po = walls[w, W_POS] - walls[w, W_VEL] * dt
                             pn = walls[w, W_POS]
                             if x[i, VERT] >= walls[w, W_YLOW] and (xo - po) * (x[i, ax] - pn) < 0.0:
-                                if bad < 0:
-                                    bad = i
-                                    bad_code = THROUGH_WALL
+                                if code == OK:
+                                    code = THROUGH_WALL
                     for k in range(DIM):
                         xk = x[i, k]
                         if not (xk == xk) or not (v[i, k] == v[i, k]) or abs(xk) > 1e300:
-                            if bad < 0 or bad_code != NONFINITE:
-                                bad = i
-                                bad_code = NONFINITE
+                            code = NONFINITE
                         elif xk < dom_lo[k] or xk > dom_hi[k]:
-                            if bad < 0:
-                                bad = i
-                                bad_code = OUT_OF_DOMAIN
+                            if code == OK:
+                                code = OUT_OF_DOMAIN
+                    flag[i] = code
+                    if code != OK:
+                        n_bad += 1
                 t = t_new
-                if bad >= 0:
+                if n_bad > 0:
+                    # the first non-finite grain, else the first grain that left
+                    bad = -1
+                    for i in range(n):
+                        if flag[i] == NONFINITE:
+                            bad = i
+                            break
+                    if bad < 0:
+                        for i in range(n):
+                            if flag[i] != OK:
+                                bad = i
+                                break
+                    bad_code = flag[bad]
                     status[0] = bad_code
                     status[1] = step + 1
                     status[2] = ids[bad]
@@ -263,14 +271,24 @@ def make_stepper(spec: StepperSpec):
                 for s in prange(n):
                     for k in range(DIM):
                         v[s, k] = tmp_vec[s, k]
-                for s in range(n):
+                for s in prange(n):
                     tmp_id[s] = ids[order[s]]
-                for s in range(n):
+                for s in prange(n):
                     ids[s] = tmp_id[s]
                     tmp_id[s] = cell_of[order[s]]
-                for s in range(n):
+                for s in prange(n):
                     cell_of[s] = tmp_id[s]
                     order[s] = s
+            # ---- the grains' positions (and velocities) in cell order -----------
+            # neighbour loops then read contiguous memory; sums keep their order
+            for s in prange(n):
+                j = order[s]
+                pos_of[j] = s
+                for k in range(DIM):
+                    xs[s, k] = x[j, k]
+                if DISS:
+                    for k in range(DIM):
+                        vs[s, k] = v[j, k]
             # ---- mirror ghosts of grains within H of an active wall ---------------
             n_b = n_fixed
             if WALLS:
@@ -293,29 +311,35 @@ def make_stepper(spec: StepperSpec):
                 build_cell_list(bx, n_b, origin, inv_cell, shape, strides, bcell_of, bcell_start, border)
 
             # ---- density (10) and pressure (5) ----------------------------------
+            # Neighbour cells are walked a row (3 cells along axis 0) at a time: one
+            # contiguous range of the cell-ordered grains. A row holding boundary
+            # particles is walked cell by cell, grains then boundary, the order of
+            # the sums being that of a cell-by-cell walk either way.
             if PRESSURE and params[P_FROZEN_DENSITY] == 0.0:
                 for i in prange(n):
                     ci = cell_of[i]
+                    xi0 = x[i, 0]
+                    xi1 = x[i, 1] if DIM > 1 else x[i, 0]
+                    xi2 = x[i, 2] if DIM > 2 else x[i, 0]
                     s_w = 0.0
-                    for o in range(offsets.shape[0]):
+                    for o in range(0, n_off, 3):
                         cc = ci + offsets[o]
-                        for s in range(cell_start[cc], cell_start[cc + 1]):
-                            j = order[s]
-                            r2 = 0.0
-                            for k in range(DIM):
-                                dx = x[i, k] - x[j, k]
-                                r2 += dx * dx
-                            if r2 <= H2:
-                                s_w += kernel_f(KERNEL, DIM, math.sqrt(r2) / h)
+                        n_sub = 1
                         if BOUNDARY:
-                            for s in range(bcell_start[cc], bcell_start[cc + 1]):
-                                j = border[s]
-                                r2 = 0.0
-                                for k in range(DIM):
-                                    dx = x[i, k] - bx[j, k]
-                                    r2 += dx * dx
-                                if r2 <= H2:
-                                    s_w += kernel_f(KERNEL, DIM, math.sqrt(r2) / h)
+                            if bcell_start[cc + 3] > bcell_start[cc]:
+                                n_sub = 3
+                        for sub in range(n_sub):
+                            if n_sub == 1:
+                                lo = cell_start[cc]
+                                hi = cell_start[cc + 3]
+                            else:
+                                lo = cell_start[cc + sub]
+                                hi = cell_start[cc + sub + 1]
+                            for s in range(lo, hi):
+                                s_w += pair_w(KERNEL, DIM, xi0, xi1, xi2, xs, s, H2, h)
+                            if BOUNDARY and n_sub == 3:
+                                for s in range(bcell_start[cc + sub], bcell_start[cc + sub + 1]):
+                                    s_w += pair_w(KERNEL, DIM, xi0, xi1, xi2, bx, border[s], H2, h)
                     rho[i] = m * s_w * inv_hd
                     p[i] = pressure(rho[i], rho0, c2, gamma)
             if PRESSURE:
@@ -330,10 +354,16 @@ def make_stepper(spec: StepperSpec):
                 for k in range(n_fixed, n_b):
                     brho[k] = rho[bsrc[k]]
                     bp[k] = p[bsrc[k]]
+                for s in prange(n):
+                    j = order[s]
+                    rs[s] = rho[j]
+                    ps[s] = p[j]
 
-            # ---- accelerations (11) ---------------------------------------------
+            # ---- accelerations (11), with the divergence checks ------------------
+            n_bad = 0
             for i in prange(n):
                 ci = cell_of[i]
+                si = pos_of[i]
                 ai0 = 0.0
                 ai1 = 0.0
                 ai2 = 0.0
@@ -346,109 +376,119 @@ def make_stepper(spec: StepperSpec):
                 if PRESSURE:
                     rhoi = rho[i]
                     pi_r = p[i] / rhoi
-                    for o in range(offsets.shape[0]):
+                    for o in range(0, n_off, 3):
                         cc = ci + offsets[o]
-                        for s in range(cell_start[cc], cell_start[cc + 1]):
-                            j = order[s]
-                            if j == i:
-                                continue
-                            e0 = x[i, 0] - x[j, 0]
-                            e1 = x[i, 1] - x[j, 1] if DIM > 1 else 0.0
-                            e2 = x[i, 2] - x[j, 2] if DIM > 2 else 0.0
-                            r2 = e0 * e0 + e1 * e1 + e2 * e2
-                            if r2 > H2:
-                                continue
-                            if r2 <= tiny2:
-                                # coincident grains: an antisymmetric direction by id
-                                r = 0.0
-                                e0 = 1.0 if ids[i] > ids[j] else -1.0
-                                e1 = 0.0
-                                e2 = 0.0
-                            else:
-                                r = math.sqrt(r2)
-                                e0 /= r
-                                e1 /= r
-                                e2 /= r
-                            dwdr = kernel_df(KERNEL, DERIV, DIM, r / h, d_over_h) * inv_hd1
-                            rhoj = rho[j]
-                            f = (pi_r + p[j] / rhoj) / rhoj
-                            fd = 0.0
-                            if DISS:
-                                vdx = (v[i, 0] - v[j, 0]) * e0
-                                if DIM > 1:
-                                    vdx += (v[i, 1] - v[j, 1]) * e1
-                                if DIM > 2:
-                                    vdx += (v[i, 2] - v[j, 2]) * e2
-                                vdx *= r
-                                if vdx < 0.0:
-                                    fd = -mu * h * c * vdx / (0.5 * (rhoi + rhoj) * (r2 + eps_h2))
-                            g_ = -m * dwdr
-                            ai0 += g_ * f * e0
-                            ai1 += g_ * f * e1
-                            ai2 += g_ * f * e2
-                            if DISS:
-                                di0 += g_ * fd * e0
-                                di1 += g_ * fd * e1
-                                di2 += g_ * fd * e2
+                        n_sub = 1
                         if BOUNDARY:
-                            for s in range(bcell_start[cc], bcell_start[cc + 1]):
-                                j = border[s]
-                                e0 = x[i, 0] - bx[j, 0]
-                                e1 = x[i, 1] - bx[j, 1] if DIM > 1 else 0.0
-                                e2 = x[i, 2] - bx[j, 2] if DIM > 2 else 0.0
+                            if bcell_start[cc + 3] > bcell_start[cc]:
+                                n_sub = 3
+                        for sub in range(n_sub):
+                            if n_sub == 1:
+                                lo = cell_start[cc]
+                                hi = cell_start[cc + 3]
+                            else:
+                                lo = cell_start[cc + sub]
+                                hi = cell_start[cc + sub + 1]
+                            for s in range(lo, hi):
+                                if s == si:
+                                    continue
+                                e0 = x[i, 0] - xs[s, 0]
+                                e1 = x[i, 1] - xs[s, 1] if DIM > 1 else 0.0
+                                e2 = x[i, 2] - xs[s, 2] if DIM > 2 else 0.0
                                 r2 = e0 * e0 + e1 * e1 + e2 * e2
                                 if r2 > H2:
                                     continue
                                 if r2 <= tiny2:
-                                    # a grain on a wall (its ghost on it) or on a bottom
-                                    # particle: push it into the domain
+                                    # coincident grains: an antisymmetric direction by id
                                     r = 0.0
-                                    e0 = 0.0
+                                    e0 = 1.0 if ids[i] > ids[order[s]] else -1.0
                                     e1 = 0.0
                                     e2 = 0.0
-                                    if bsrc[j] == BOTTOM:
-                                        if VERT == 0:
-                                            e0 = 1.0
-                                        elif VERT == 1:
-                                            e1 = 1.0
-                                        else:
-                                            e2 = 1.0
-                                    else:
-                                        ax = int(walls[bwall[j], W_AXIS])
-                                        mid = 0.5 * (dom_lo[ax] + dom_hi[ax])
-                                        sgn = 1.0 if mid > walls[bwall[j], W_POS] else -1.0
-                                        if ax == 0:
-                                            e0 = sgn
-                                        elif ax == 1:
-                                            e1 = sgn
-                                        else:
-                                            e2 = sgn
                                 else:
                                     r = math.sqrt(r2)
                                     e0 /= r
                                     e1 /= r
                                     e2 /= r
                                 dwdr = kernel_df(KERNEL, DERIV, DIM, r / h, d_over_h) * inv_hd1
-                                rhoj = brho[j]
-                                f = (pi_r + bp[j] / rhoj) / rhoj
+                                rhoj = rs[s]
+                                f = (pi_r + ps[s] / rhoj) / rhoj
                                 fd = 0.0
                                 if DISS:
-                                    vdx = (v[i, 0] - bv[j, 0]) * e0
+                                    vdx = (v[i, 0] - vs[s, 0]) * e0
                                     if DIM > 1:
-                                        vdx += (v[i, 1] - bv[j, 1]) * e1
+                                        vdx += (v[i, 1] - vs[s, 1]) * e1
                                     if DIM > 2:
-                                        vdx += (v[i, 2] - bv[j, 2]) * e2
+                                        vdx += (v[i, 2] - vs[s, 2]) * e2
                                     vdx *= r
                                     if vdx < 0.0:
                                         fd = -mu * h * c * vdx / (0.5 * (rhoi + rhoj) * (r2 + eps_h2))
                                 g_ = -m * dwdr
-                                bi0 += g_ * f * e0
-                                bi1 += g_ * f * e1
-                                bi2 += g_ * f * e2
+                                ai0 += g_ * f * e0
+                                ai1 += g_ * f * e1
+                                ai2 += g_ * f * e2
                                 if DISS:
                                     di0 += g_ * fd * e0
                                     di1 += g_ * fd * e1
                                     di2 += g_ * fd * e2
+                            if BOUNDARY and n_sub == 3:
+                                for s in range(bcell_start[cc + sub], bcell_start[cc + sub + 1]):
+                                    j = border[s]
+                                    e0 = x[i, 0] - bx[j, 0]
+                                    e1 = x[i, 1] - bx[j, 1] if DIM > 1 else 0.0
+                                    e2 = x[i, 2] - bx[j, 2] if DIM > 2 else 0.0
+                                    r2 = e0 * e0 + e1 * e1 + e2 * e2
+                                    if r2 > H2:
+                                        continue
+                                    if r2 <= tiny2:
+                                        # a grain on a wall (its ghost on it) or on a bottom
+                                        # particle: push it into the domain
+                                        r = 0.0
+                                        e0 = 0.0
+                                        e1 = 0.0
+                                        e2 = 0.0
+                                        if bsrc[j] == BOTTOM:
+                                            if VERT == 0:
+                                                e0 = 1.0
+                                            elif VERT == 1:
+                                                e1 = 1.0
+                                            else:
+                                                e2 = 1.0
+                                        else:
+                                            ax = int(walls[bwall[j], W_AXIS])
+                                            mid = 0.5 * (dom_lo[ax] + dom_hi[ax])
+                                            sgn = 1.0 if mid > walls[bwall[j], W_POS] else -1.0
+                                            if ax == 0:
+                                                e0 = sgn
+                                            elif ax == 1:
+                                                e1 = sgn
+                                            else:
+                                                e2 = sgn
+                                    else:
+                                        r = math.sqrt(r2)
+                                        e0 /= r
+                                        e1 /= r
+                                        e2 /= r
+                                    dwdr = kernel_df(KERNEL, DERIV, DIM, r / h, d_over_h) * inv_hd1
+                                    rhoj = brho[j]
+                                    f = (pi_r + bp[j] / rhoj) / rhoj
+                                    fd = 0.0
+                                    if DISS:
+                                        vdx = (v[i, 0] - bv[j, 0]) * e0
+                                        if DIM > 1:
+                                            vdx += (v[i, 1] - bv[j, 1]) * e1
+                                        if DIM > 2:
+                                            vdx += (v[i, 2] - bv[j, 2]) * e2
+                                        vdx *= r
+                                        if vdx < 0.0:
+                                            fd = -mu * h * c * vdx / (0.5 * (rhoi + rhoj) * (r2 + eps_h2))
+                                    g_ = -m * dwdr
+                                    bi0 += g_ * f * e0
+                                    bi1 += g_ * f * e1
+                                    bi2 += g_ * f * e2
+                                    if DISS:
+                                        di0 += g_ * fd * e0
+                                        di1 += g_ * fd * e1
+                                        di2 += g_ * fd * e2
                 a[i, 0] = ai0 + bi0 + di0
                 if DIM > 1:
                     a[i, 1] = ai1 + bi1 + di1
@@ -469,27 +509,26 @@ def make_stepper(spec: StepperSpec):
                 if GRAVITY:
                     for k in range(DIM):
                         a[i, k] += params[P_G0 + k]
-
-            # ---- divergence checks on the new forces ----------------------------
-            bad = -1
-            bad_code = OK
-            for i in range(n):
+                # divergence checks on the new forces
+                code = OK
                 if PRESSURE:
                     if not (rho[i] == rho[i]):
-                        bad = i
-                        bad_code = NONFINITE_FORCE
-                        break
-                    if rho[i] > rho_max:
-                        bad = i
-                        bad_code = DENSITY_BOUND
-                        break
-                for k in range(DIM):
-                    if not (a[i, k] == a[i, k]) or abs(a[i, k]) > 1e300:
-                        bad = i
-                        bad_code = NONFINITE_FORCE
-                if bad >= 0:
-                    break
-            if bad >= 0:
+                        code = NONFINITE_FORCE
+                    elif rho[i] > rho_max:
+                        code = DENSITY_BOUND
+                if code == OK:
+                    for k in range(DIM):
+                        if not (a[i, k] == a[i, k]) or abs(a[i, k]) > 1e300:
+                            code = NONFINITE_FORCE
+                flag[i] = code
+                if code != OK:
+                    n_bad += 1
+
+            if n_bad > 0:
+                bad = 0
+                while flag[bad] == OK:
+                    bad += 1
+                bad_code = flag[bad]
                 status[0] = bad_code
                 status[1] = step + (1 if initialised else 0)
                 status[2] = ids[bad]
@@ -502,10 +541,20 @@ def make_stepper(spec: StepperSpec):
                 clock[2] = 1.0
                 continue
 
-            # ---- second kick ----------------------------------------------------
+            # ---- second kick, relaxation, and max |u| for the next step ----------
+            # (one pass; each sum is its own reduction, as in separate loops)
+            relax_on = False
+            fac = 1.0
+            if RELAX:
+                if t <= params[P_RELAX_UNTIL]:
+                    relax_on = True
+                    fac = math.exp(-params[P_RELAX_RATE] * dt)
             w_diss = 0.0
             w_bnd = 0.0
+            removed = 0.0
+            vmax2 = 0.0
             for i in prange(n):
+                s2 = 0.0
                 for k in range(DIM):
                     vavg = v[i, k] + 0.25 * a[i, k] * dt
                     if DISS or FRICTION:
@@ -513,17 +562,16 @@ def make_stepper(spec: StepperSpec):
                     if BOUNDARY and PRESSURE:
                         w_bnd += m * a_bnd[i, k] * vavg * 0.5 * dt
                     v[i, k] += 0.5 * dt * a[i, k]
-            acc[ACC_DISSIPATION] += w_diss
-            acc[ACC_BOUNDARY] += w_bnd
-            # ---- relaxation (dynamic relaxation for settling phases) ------------
-            if RELAX:
-                if t <= params[P_RELAX_UNTIL]:
-                    fac = math.exp(-params[P_RELAX_RATE] * dt)
-                    removed = 0.0
-                    for i in prange(n):
-                        for k in range(DIM):
+                    if RELAX:
+                        if relax_on:
                             removed += 0.5 * m * v[i, k] * v[i, k] * (1.0 - fac * fac)
                             v[i, k] *= fac
+                    s2 += v[i, k] * v[i, k]
+                vmax2 = max(vmax2, s2)
+            acc[ACC_DISSIPATION] += w_diss
+            acc[ACC_BOUNDARY] += w_bnd
+            if RELAX:
+                if relax_on:
                     acc[ACC_RELAXATION] += removed
             step += 1
             steps_done += 1
@@ -594,6 +642,38 @@ def extrapolate_bottom_pressure(x, p, n, b_origin, b_count, d, y_b, window, bin_
         else:
             val = sp / nn
         bp[b] = val if val > 0.0 else 0.0
+
+
+@njit(cache=True)
+def max_speed2(v, n):
+    """max_i |u_i|^2 over the first ``n`` rows of ``v`` (exact: a max has no round-off)."""
+    vmax2 = 0.0
+    for i in prange(n):
+        s2 = 0.0
+        for k in range(v.shape[1]):
+            s2 += v[i, k] * v[i, k]
+        vmax2 = max(vmax2, s2)
+    return vmax2
+
+
+@njit(cache=True)
+def pair_w(kind, dim, xi0, xi1, xi2, xj, j, H2, h):
+    """sigma_D f(q) of the pair (i, j) where x_i = (xi0, xi1, xi2), 0 beyond the support.
+
+    Computed without a branch on the distance (the select is cheaper than a
+    mispredicted jump), with the same arithmetic as a plain ``if r2 <= H2`` test.
+    """
+    dx = xi0 - xj[j, 0]
+    r2 = 0.0
+    r2 += dx * dx
+    if dim > 1:
+        dx = xi1 - xj[j, 1]
+        r2 += dx * dx
+    if dim > 2:
+        dx = xi2 - xj[j, 2]
+        r2 += dx * dx
+    w = kernel_f(kind, dim, math.sqrt(r2) / h)
+    return w if r2 <= H2 else 0.0
 
 
 _ = (COMPOSITE, DERIV_COMPOSITE, cell_index)
