@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 from . import stepper as st
@@ -17,6 +18,9 @@ from .neighbours import Grid
 from .observer import Frame, Wall
 
 STATE_VERSION = 1
+
+#: below this many grains the time loop runs on one thread (see Simulation._call)
+SERIAL_BELOW = 4000
 
 
 class DivergenceError(RuntimeError):
@@ -120,6 +124,19 @@ class Simulation:
         return int(self.clock[1])
 
     def _call(self, t_end: float, max_steps: int) -> int:
+        # Small scenes run on one thread: each parallel pass costs a fork/join that
+        # outweighs the work of a few thousand grains (and stalls on a busy machine).
+        if self.n < SERIAL_BELOW:
+            nt = numba.get_num_threads()
+            if nt > 1:
+                numba.set_num_threads(1)
+                try:
+                    return self._call_compiled(t_end, max_steps)
+                finally:
+                    numba.set_num_threads(nt)
+        return self._call_compiled(t_end, max_steps)
+
+    def _call_compiled(self, t_end: float, max_steps: int) -> int:
         g = self.grid
         return self._advance(
             self.x, self.v, self.a, self.a_diss, self.a_bnd, self.rho, self.p, self.ids,

@@ -175,19 +175,6 @@ def make_stepper(spec: StepperSpec):
                 dt = cu * d / (c + math.sqrt(vmax2))
                 if t + dt >= t_end * (1.0 - 1e-14) or t + dt >= t_end:
                     dt = t_end - t
-                # ---- first kick, with the work of each force family ----------------
-                w_diss = 0.0
-                w_bnd = 0.0
-                for i in prange(n):
-                    for k in range(DIM):
-                        vavg = v[i, k] + 0.25 * a[i, k] * dt
-                        if DISS or FRICTION:
-                            w_diss += m * a_diss[i, k] * vavg * 0.5 * dt
-                        if BOUNDARY and PRESSURE:
-                            w_bnd += m * a_bnd[i, k] * vavg * 0.5 * dt
-                        v[i, k] += 0.5 * dt * a[i, k]
-                acc[ACC_DISSIPATION] += w_diss
-                acc[ACC_BOUNDARY] += w_bnd
                 # ---- walls move, gate opens ----------------------------------------
                 t_new = t + dt
                 if WALLS:
@@ -203,9 +190,19 @@ def make_stepper(spec: StepperSpec):
                             )
                             if walls[gate, W_YLOW] > dom_hi[VERT]:
                                 walls[gate, W_ACTIVE] = 0.0
-                # ---- drift, with crossing and domain checks (a code per grain) -----
+                # ---- first kick (with the work of each force family), then drift with
+                # crossing and domain checks (a code per grain), in one pass ---------
+                w_diss = 0.0
+                w_bnd = 0.0
                 n_bad = 0
                 for i in prange(n):
+                    for k in range(DIM):
+                        vavg = v[i, k] + 0.25 * a[i, k] * dt
+                        if DISS or FRICTION:
+                            w_diss += m * a_diss[i, k] * vavg * 0.5 * dt
+                        if BOUNDARY and PRESSURE:
+                            w_bnd += m * a_bnd[i, k] * vavg * 0.5 * dt
+                        v[i, k] += 0.5 * dt * a[i, k]
                     code = OK
                     for k in range(DIM):
                         xo = x[i, k]
@@ -232,6 +229,8 @@ def make_stepper(spec: StepperSpec):
                     flag[i] = code
                     if code != OK:
                         n_bad += 1
+                acc[ACC_DISSIPATION] += w_diss
+                acc[ACC_BOUNDARY] += w_bnd
                 t = t_new
                 if n_bad > 0:
                     # the first non-finite grain, else the first grain that left
@@ -316,7 +315,8 @@ def make_stepper(spec: StepperSpec):
             # particles is walked cell by cell, grains then boundary, the order of
             # the sums being that of a cell-by-cell walk either way.
             if PRESSURE and params[P_FROZEN_DENSITY] == 0.0:
-                for i in prange(n):
+                for si in prange(n):
+                    i = order[si]
                     ci = cell_of[i]
                     xi0 = x[i, 0]
                     xi1 = x[i, 1] if DIM > 1 else x[i, 0]
@@ -342,6 +342,8 @@ def make_stepper(spec: StepperSpec):
                                     s_w += pair_w(KERNEL, DIM, xi0, xi1, xi2, bx, border[s], H2, h)
                     rho[i] = m * s_w * inv_hd
                     p[i] = pressure(rho[i], rho0, c2, gamma)
+                    rs[si] = rho[i]
+                    ps[si] = p[i]
             if PRESSURE:
                 # ---- bottom particles: pressure extrapolated from the grains above --
                 if BOTTOM_ON:
@@ -354,10 +356,11 @@ def make_stepper(spec: StepperSpec):
                 for k in range(n_fixed, n_b):
                     brho[k] = rho[bsrc[k]]
                     bp[k] = p[bsrc[k]]
-                for s in prange(n):
-                    j = order[s]
-                    rs[s] = rho[j]
-                    ps[s] = p[j]
+                if params[P_FROZEN_DENSITY] != 0.0:
+                    for s in prange(n):
+                        j = order[s]
+                        rs[s] = rho[j]
+                        ps[s] = p[j]
 
             # ---- accelerations (11), with the divergence checks ------------------
             n_bad = 0
