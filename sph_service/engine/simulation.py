@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 from . import stepper as st
@@ -17,6 +18,9 @@ from .neighbours import Grid
 from .observer import Frame, Wall
 
 STATE_VERSION = 1
+
+#: below this many grains the time loop runs on one thread (see Simulation._call)
+SERIAL_BELOW = 4000
 
 
 class DivergenceError(RuntimeError):
@@ -97,6 +101,13 @@ class Simulation:
         self.tmp_sca = np.zeros(n, dtype=f)
         self.tmp_id = np.zeros(n, dtype=np.int64)
         self.bin_acc = np.zeros((max(n_fixed, 1), 5), dtype=np.float64)
+        # the grains' x (and u, rho, p) in cell order, for the neighbour loops
+        self._xs = np.zeros((n, dim), dtype=f)
+        self._vs = np.zeros((n if spec.dissipation else 0, dim), dtype=f)
+        self._rs = np.zeros(n if spec.pressure else 0, dtype=f)
+        self._ps = np.zeros(n if spec.pressure else 0, dtype=f)
+        self._pos_of = np.zeros(n, dtype=np.int64)
+        self._flag = np.zeros(n, dtype=np.int64)  # per-grain divergence codes
         self.clock = np.zeros(3, dtype=np.float64)  # t [s], step, forces initialised
         self.acc = np.zeros(st.N_ACC, dtype=np.float64)
         self.status = np.zeros(4, dtype=np.int64)
@@ -113,6 +124,19 @@ class Simulation:
         return int(self.clock[1])
 
     def _call(self, t_end: float, max_steps: int) -> int:
+        # Small scenes run on one thread: each parallel pass costs a fork/join that
+        # outweighs the work of a few thousand grains (and stalls on a busy machine).
+        if self.n < SERIAL_BELOW:
+            nt = numba.get_num_threads()
+            if nt > 1:
+                numba.set_num_threads(1)
+                try:
+                    return self._call_compiled(t_end, max_steps)
+                finally:
+                    numba.set_num_threads(nt)
+        return self._call_compiled(t_end, max_steps)
+
+    def _call_compiled(self, t_end: float, max_steps: int) -> int:
         g = self.grid
         return self._advance(
             self.x, self.v, self.a, self.a_diss, self.a_bnd, self.rho, self.p, self.ids,
@@ -122,6 +146,7 @@ class Simulation:
             g.origin, 1.0 / g.cell, g.shape, g.strides, g.offsets,
             self.cell_of, self.cell_start, self.order, self.bcell_of, self.bcell_start, self.border,
             self.tmp_vec, self.tmp_sca, self.tmp_id, self.bin_acc,
+            self._xs, self._vs, self._rs, self._ps, self._pos_of, self._flag,
             self.clock, self.acc, self.status, float(t_end), int(max_steps),
         )  # fmt: skip
 
@@ -131,6 +156,15 @@ class Simulation:
             self._check(self._call(self.time, 0))
             if self.energy0 is None:
                 self.energy0 = self.energy()
+
+    def refresh_forces(self):
+        """Re-evaluate densities, pressures and forces at the current state.
+
+        For an input that changed between two ``advance_to`` calls (gravity, gate, wall
+        velocity): without it the first half-kick of the next step would still use the
+        accelerations computed with the old input. Raises DivergenceError."""
+        self.clock[2] = 0.0
+        self.initialise()
 
     def advance_to(self, t_end: float, max_steps: int = 2**62) -> None:
         """Advance until simulated time ``t_end`` [s] (the last step is shortened to land
