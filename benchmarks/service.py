@@ -1,16 +1,19 @@
 """What publishing and recording cost a run: the service's observers against the bare engine.
 
-    python benchmarks/service.py [--repeats 2] [--cases collapse,tank] [--tank-end-time 0.0667]
+    python benchmarks/service.py [--repeats 4] [--cases collapse,tank] [--variants bare,observed,...]
 
-For each case the same scene runs in this process, alternately bare (``run_scene``
-with no observer) and observed as the service observes it (MCAP + rerun recorders
-flushing every 0.5 s, and the live publisher with a zenoh subscriber on loopback
-receiving the frames). Prints JSON per case: wall and process CPU times of each
-repeat; ``overhead_wall`` and ``overhead_cpu`` = (best observed - best bare) / best
-bare; ``engine_thread_ms_per_frame``, the time the engine thread spends inside each
-observer's calls, and ``overhead_engine_thread``, their sum over the best bare wall
-time -- the part of the overhead that does not depend on how busy the machine is.
-Numba's compilation is paid in a warm-up run first.
+For each case the same scene runs in this process in turn (the order rotates from
+one repeat to the next) bare (``run_scene`` with no observer), ``observed`` as the
+service observes it (MCAP + rerun recorders flushing every 0.5 s on their own thread,
+and the live publisher, with a zenoh subscriber on loopback receiving the frames),
+and with each half alone (``recorders``, ``publisher``). Prints JSON per case: wall and process CPU
+times of every run; per variant ``overhead_wall`` and ``overhead_cpu`` = (best
+variant - best bare) / best bare; ``in_calls_ms_per_frame``, the time inside each
+observer's calls on whichever thread makes them (the recorders' thread, the engine
+thread for the publisher); ``engine_thread_ms_per_frame`` and
+``overhead_engine_thread``, the time the engine thread spends handing frames over
+(absolute, and over the best bare wall time). On a shared machine the CPU figures are
+steadier than the wall times. Numba's compilation is paid in a warm-up run first.
 
 Cases: ``collapse``, paper_collapse as shipped (3.6 s, a frame every 0.02 s);
 ``tank``, paper_hydrostatic widened to 316 x 316 = 99,856 grains with 30 frames per
@@ -40,6 +43,7 @@ from sph_service.observers.rerun_recorder import RerunRecorder  # noqa: E402
 from sph_service.protocol import Keys, zenoh_config  # noqa: E402
 from sph_service.runner import run_scene  # noqa: E402
 from sph_service.scene import load_scene  # noqa: E402
+from sph_service.service.background import BackgroundObserver  # noqa: E402
 from sph_service.service.publisher import FramePublisher  # noqa: E402
 
 TANK = {"geometry.per_layer": 316, "geometry.layers": 316, "geometry.domain_height": 5.0,
@@ -80,29 +84,85 @@ def timed_run(scene, observers=()) -> tuple[float, float, object]:
     return time.perf_counter() - t0, time.process_time() - c0, res
 
 
-def observed_run(scene, session, keys: Keys, out: Path, k: int):
-    rid = f"bench-{scene.name}-{k}"
-    parts = {
-        "mcap": InCall(McapRecorder(out / f"{rid}.mcap", flush_interval_s=0.5)),
-        "rerun": InCall(RerunRecorder(out / f"{rid}.rrd", recording_id=rid, flush_interval_s=0.5)),
-        "publisher": InCall(FramePublisher.declare(session, keys.run(rid, "state"), keys.run(rid, "scalars"), rid)),
+#: what each variant attaches: the service's full set, and each half of it alone
+VARIANTS = {"bare": (), "observed": ("mcap", "rerun", "publisher"), "recorders": ("mcap", "rerun"),
+            "publisher": ("publisher",)}
+
+
+def make_observers(parts, session, keys: Keys, out: Path, rid: str) -> dict[str, InCall]:
+    make = {
+        "mcap": lambda: McapRecorder(out / f"{rid}.mcap", flush_interval_s=0.5),
+        "rerun": lambda: RerunRecorder(out / f"{rid}.rrd", recording_id=rid, flush_interval_s=0.5),
+        "publisher": lambda: FramePublisher.declare(session, keys.run(rid, "state"), keys.run(rid, "scalars"), rid),
     }
-    fan = Fanout(parts.values())
-    wall, cpu, res = timed_run(scene, [fan])
-    assert not fan.errors, fan.errors
-    return wall, cpu, res, {k: p.seconds for k, p in parts.items()}, parts["publisher"].observer.published
+    return {name: InCall(make[name]()) for name in parts}
+
+
+def as_the_service_attaches(obs: dict[str, "InCall"]) -> list:
+    """The recorders behind a BackgroundObserver, the publisher beside it (execution.py)."""
+    recorders = [o for name, o in obs.items() if name != "publisher"]
+    attached = [BackgroundObserver(Fanout(recorders))] if recorders else []
+    if "publisher" in obs:
+        attached.append(Fanout([obs["publisher"]]))
+    return attached
+
+
+def fan_errors(attached) -> list:
+    fan = attached.inner if isinstance(attached, BackgroundObserver) else attached
+    return fan.errors + getattr(attached, "errors", [])
+
+
+def bench_case(name, scene, variants, repeats, session, keys, out: Path) -> dict:
+    walls = {v: [] for v in variants}
+    cpus = {v: [] for v in variants}
+    in_call = {v: [] for v in variants}
+    steps, frames, published = set(), None, None
+    for k in range(repeats):
+        order = variants[k % len(variants):] + variants[:k % len(variants)]  # rotate: no order bias
+        for v in order:
+            obs = make_observers(VARIANTS[v], session, keys, out, f"bench-{name}-{v}-{k}")
+            attached = [InCall(a) for a in as_the_service_attaches(obs)]  # as the engine thread sees them
+            wall, cpu, res = timed_run(scene, attached)
+            errors = [e for a in attached for e in fan_errors(a.observer)]
+            assert not errors, errors
+            walls[v].append(wall)
+            cpus[v].append(cpu)
+            in_call[v].append({**{p: o.seconds for p, o in obs.items()},
+                               "engine_thread": sum(a.seconds for a in attached)})
+            steps.add(res.metrics["steps"])
+            frames = res.frames
+            if "publisher" in obs:
+                published = obs["publisher"].observer.published
+    assert len(steps) == 1, steps  # every variant ran the same steps
+    bare_wall, bare_cpu = min(walls["bare"]), min(cpus["bare"])
+    row = {"case": name, "scene": scene.name, "n_particles": res.metrics["n_particles"], "steps": steps.pop(),
+           "frames": frames, "frames_published": published, "wall_s": walls, "cpu_s": cpus}
+    for v in variants[1:]:
+        calls = {p: min(c[p] for c in in_call[v]) for p in (*VARIANTS[v], "engine_thread")}
+        engine = calls.pop("engine_thread")
+        row[v] = {
+            "overhead_wall": (min(walls[v]) - bare_wall) / bare_wall,
+            "overhead_cpu": (min(cpus[v]) - bare_cpu) / bare_cpu,
+            "in_calls_ms_per_frame": {p: 1e3 * t / frames for p, t in calls.items()},
+            "engine_thread_ms_per_frame": 1e3 * engine / frames,
+            "overhead_engine_thread": engine / bare_wall,
+        }
+    return row
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--repeats", type=int, default=2)
+    p.add_argument("--repeats", type=int, default=4, help="runs of each variant (default 4)")
     p.add_argument("--cases", default="collapse,tank")
+    p.add_argument("--variants", default="bare,observed,recorders,publisher",
+                   help="bare first; observed = both recorders + publisher (default: all four)")
     p.add_argument("--tank-end-time", type=float, default=2.0 / 30.0,
                    help="simulated seconds of the tank case (default 2/30: frames at 0, 1/30, 2/30)")
     args = p.parse_args(argv)
+    variants = args.variants.split(",")
+    assert variants[0] == "bare" and set(variants) <= set(VARIANTS), variants
     all_cases = cases(args.tank_end_time)
-    port = 17000 + os.getpid() % 20000
-    endpoint = f"tcp/127.0.0.1:{port}"
+    endpoint = f"tcp/127.0.0.1:{17000 + os.getpid() % 20000}"
     keys = Keys("bench")
     report = {
         "machine": {"cpus": os.cpu_count(), "numba_threads": numba.get_num_threads(),
@@ -120,28 +180,8 @@ def main(argv=None) -> int:
             scene_name, overrides = all_cases[name]
             scene = load_scene(scene_name, overrides)
             run_scene(load_scene(scene_name, {**overrides, "end_time": scene.output.frame_interval}))  # warm-up
-            bare, observed, bare_cpu, observed_cpu, in_calls = [], [], [], [], []
-            for k in range(args.repeats):
-                wb, cb, rb = timed_run(scene)
-                wo, co, ro, calls, published = observed_run(scene, pub_session, keys, Path(tmp), k)
-                bare.append(wb)
-                observed.append(wo)
-                bare_cpu.append(cb)
-                observed_cpu.append(co)
-                in_calls.append(calls)
-                assert rb.metrics["steps"] == ro.metrics["steps"]
-            frames = rb.frames
-            best_calls = {k: min(c[k] for c in in_calls) for k in in_calls[0]}
-            row = {
-                "case": name, "scene": scene_name, "overrides": overrides,
-                "n_particles": rb.metrics["n_particles"], "steps": rb.metrics["steps"], "frames": frames,
-                "frames_published": published, "bare_wall_s": bare, "observed_wall_s": observed,
-                "bare_cpu_s": bare_cpu, "observed_cpu_s": observed_cpu,
-                "overhead_wall": (min(observed) - min(bare)) / min(bare),
-                "overhead_cpu": (min(observed_cpu) - min(bare_cpu)) / min(bare_cpu),
-                "engine_thread_ms_per_frame": {k: 1e3 * v / frames for k, v in best_calls.items()},
-                "overhead_engine_thread": sum(best_calls.values()) / min(bare),
-            }  # fmt: skip
+            row = bench_case(name, scene, variants, args.repeats, pub_session, keys, Path(tmp))
+            row["overrides"] = overrides
             report["cases"].append(row)
             print(json.dumps(row), file=sys.stderr, flush=True)
         sub.undeclare()

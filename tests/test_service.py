@@ -393,6 +393,43 @@ def test_a_blocked_publication_never_makes_the_engine_wait():
     assert pub.published == 5
 
 
+def test_recorders_are_called_on_one_background_thread_in_order():
+    from tests._synthetic import make_frame, make_info
+
+    from sph_service.service.background import BackgroundObserver
+
+    gate = threading.Event()
+    calls = []
+
+    class SlowRecorder:
+        def on_start(self, info):
+            calls.append(("start", threading.get_ident()))
+
+        def on_frame(self, frame):
+            gate.wait()
+            calls.append((frame.step, threading.get_ident()))
+
+        def on_log(self, time, level, message):
+            calls.append((message, threading.get_ident()))
+
+        def on_end(self, status, metrics):
+            calls.append((status, threading.get_ident()))
+
+    info = make_info()
+    frames = [make_frame(info, i) for i in range(3)]
+    bg = BackgroundObserver(SlowRecorder(), max_pending=4)
+    t0 = time.perf_counter()
+    bg.on_start(info)
+    for f in frames:
+        bg.on_frame(f)
+    bg.on_log(0.1, "info", "gate opened")
+    assert time.perf_counter() - t0 < 0.5  # the engine did not wait for the slow recorder
+    gate.set()
+    bg.on_end("done", {})  # returns once everything is recorded
+    assert [c[0] for c in calls] == ["start", *(f.step for f in frames), "gate opened", "done"]
+    assert len({c[1] for c in calls}) == 1 and calls[0][1] != threading.get_ident()
+
+
 def test_hydrostatic_check(svc):
     hydro = pytest.importorskip("sph_service.checks.hydrostatic")
     from sph_service.scene import load_scene

@@ -132,6 +132,7 @@ def serve_main(args: argparse.Namespace) -> int:
 
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, on_signal)
+    clean = False
     try:
         service = Service(session, options)
         service.start()

@@ -3,6 +3,10 @@
 Every run leaves ``<recordings>/<run-id>/`` with ``scene.toml`` and ``metrics.json``,
 and, once the engine started, ``run.mcap`` and ``run.rrd`` finished with the run's
 status -- done, failed, cancelled, or interrupted when the service was stopped.
+
+Observers of a run: the two recorders (on a thread of their own, BackgroundObserver),
+the live publisher (queue + thread, never waits) and the tracker that keeps the Run
+record current for status queries.
 """
 
 from __future__ import annotations
@@ -25,6 +29,7 @@ from sph_service.observers.rerun_recorder import RerunRecorder
 from sph_service.protocol import Keys, json_safe
 from sph_service.runner import run_scene
 from sph_service.scene import scene_to_toml
+from sph_service.service.background import BackgroundObserver
 from sph_service.service.logs import log_event
 from sph_service.service.publisher import FramePublisher
 from sph_service.service.runs import RUN_FILES, Run
@@ -153,7 +158,9 @@ def execute_run(run: Run, env: RunEnvironment) -> None:
                  RerunRecorder(d / RUN_FILES["rrd"], recording_id=run.run_id, flush_interval_s=flush)]
     publisher = FramePublisher.declare(env.session, env.keys.run(run.run_id, "state"),
                                env.keys.run(run.run_id, "scalars"), run.run_id, env.publish_queue)
-    fanout = Fanout([*recorders, publisher, RunTracker(run, recorders, publisher)])
+    recording = Fanout(recorders)
+    background = BackgroundObserver(recording, name=f"record-{run.run_id}")
+    fanout = Fanout([background, publisher, RunTracker(run, recorders, publisher)])
     end = EndOfRun(fanout, run, env.stopping)
     try:
         run_scene(run.scene, [end], run_id=run.run_id, sim=sim,
@@ -166,6 +173,7 @@ def execute_run(run: Run, env: RunEnvironment) -> None:
         if end.status is None:
             end.on_end(status, metrics)
     finally:
+        background.close()  # every call handled: the recorders are this thread's again
         for rec in recorders:
             try:
                 rec.close()
@@ -174,7 +182,7 @@ def execute_run(run: Run, env: RunEnvironment) -> None:
         publisher.close()
     metrics.update(frames_published=publisher.published, frames_dropped=publisher.dropped,
                    observer_errors=[f"{type(e.observer).__name__}.{e.method}: {e.exception!r}"
-                                    for e in fanout.errors])
+                                    for e in recording.errors + fanout.errors])
     run.update(frames_published=publisher.published, frames_dropped=publisher.dropped,
                frames_flushed=flushed_frames(recorders))
     finish(run, env, status, metrics.get("reason"), metrics)

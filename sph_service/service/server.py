@@ -254,7 +254,12 @@ class Service:
                 if rid in self._runs or run.directory.exists():
                     continue
                 self._runs[rid] = run
-            prepare_directory(run)
+            try:
+                prepare_directory(run)
+            except OSError:
+                with self._runs_lock:
+                    del self._runs[rid]
+                raise
             return run
         raise ProtocolError(INTERNAL, "could not make a fresh run id")
 
