@@ -86,7 +86,9 @@ def timed_run(scene, observers=()) -> tuple[float, float, object]:
 
 #: what each variant attaches: the service's full set, and each half of it alone
 VARIANTS = {"bare": (), "observed": ("mcap", "rerun", "publisher"), "recorders": ("mcap", "rerun"),
-            "publisher": ("publisher",)}
+            "publisher": ("publisher",), "observed_inline": ("mcap", "rerun", "publisher")}
+#: variants whose recorders are called on the engine thread (the service does not do that)
+INLINE = {"observed_inline"}
 
 
 def make_observers(parts, session, keys: Keys, out: Path, rid: str) -> dict[str, InCall]:
@@ -98,10 +100,11 @@ def make_observers(parts, session, keys: Keys, out: Path, rid: str) -> dict[str,
     return {name: InCall(make[name]()) for name in parts}
 
 
-def as_the_service_attaches(obs: dict[str, "InCall"]) -> list:
-    """The recorders behind a BackgroundObserver, the publisher beside it (execution.py)."""
+def as_the_service_attaches(obs: dict[str, "InCall"], inline: bool = False) -> list:
+    """The recorders behind a BackgroundObserver, the publisher beside it (execution.py);
+    ``inline``: the recorders on the engine thread instead, for comparison."""
     recorders = [o for name, o in obs.items() if name != "publisher"]
-    attached = [BackgroundObserver(Fanout(recorders))] if recorders else []
+    attached = [Fanout(recorders) if inline else BackgroundObserver(Fanout(recorders))] if recorders else []
     if "publisher" in obs:
         attached.append(Fanout([obs["publisher"]]))
     return attached
@@ -121,7 +124,7 @@ def bench_case(name, scene, variants, repeats, session, keys, out: Path) -> dict
         order = variants[k % len(variants):] + variants[:k % len(variants)]  # rotate: no order bias
         for v in order:
             obs = make_observers(VARIANTS[v], session, keys, out, f"bench-{name}-{v}-{k}")
-            attached = [InCall(a) for a in as_the_service_attaches(obs)]  # as the engine thread sees them
+            attached = [InCall(a) for a in as_the_service_attaches(obs, v in INLINE)]  # as the engine sees them
             wall, cpu, res = timed_run(scene, attached)
             errors = [e for a in attached for e in fan_errors(a.observer)]
             assert not errors, errors
@@ -155,10 +158,15 @@ def main(argv=None) -> int:
     p.add_argument("--repeats", type=int, default=4, help="runs of each variant (default 4)")
     p.add_argument("--cases", default="collapse,tank")
     p.add_argument("--variants", default="bare,observed,recorders,publisher",
-                   help="bare first; observed = both recorders + publisher (default: all four)")
+                   help="bare first, then any of observed (both recorders + publisher), recorders, "
+                        "publisher, observed_inline (recorders on the engine thread)")
     p.add_argument("--tank-end-time", type=float, default=2.0 / 30.0,
                    help="simulated seconds of the tank case (default 2/30: frames at 0, 1/30, 2/30)")
+    p.add_argument("--threads", type=int, default=None,
+                   help="numba threads of the run (default: all cores; the service gives a run cores // workers)")
     args = p.parse_args(argv)
+    if args.threads:
+        numba.set_num_threads(args.threads)
     variants = args.variants.split(",")
     assert variants[0] == "bare" and set(variants) <= set(VARIANTS), variants
     all_cases = cases(args.tank_end_time)
