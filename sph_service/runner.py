@@ -16,6 +16,7 @@ import numpy as np
 from .build import build_simulation
 from .build.builder import describe_pipeline
 from .engine import metrics as mx
+from .engine import stepper as st
 from .engine.observer import RunInfo
 from .engine.simulation import DivergenceError, Simulation
 from .scene.loading import scene_to_toml
@@ -65,7 +66,7 @@ def frame_scalars(sim: Simulation) -> dict:
 def rest_threshold(sim: Simulation, scene) -> float:
     """Kinetic energy [J] under which the grains count as at rest: thr x N m |g| d."""
     g = float(np.linalg.norm(sim.meta.gravity)) or 9.81
-    m = float(sim.params[2])
+    m = float(sim.params[st.P_MASS])
     return scene.rest.kinetic_threshold * sim.n * m * g * sim.meta.grain_diameter
 
 
@@ -135,7 +136,7 @@ def run_scene(
     gate_time = scene.gate.open_time if sim.meta.gate_index >= 0 else None
     relax_end = None
     if sim.spec.relaxation:
-        relax_end = float(sim.params[11])
+        relax_end = float(sim.params[st.P_RELAX_UNTIL])
     events = sorted(t for t in (gate_time, relax_end) if t is not None and 0 < t < end)
     thr = rest_threshold(sim, scene)
     initial = {"runout": mx.runout(sim.x, sim.meta.grain_diameter) if sim.dim > 1 else 0.0,
