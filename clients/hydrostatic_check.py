@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""`sph-service hydrostatic` as a script: see `python clients/hydrostatic_check.py --help` and docs/clients.md."""
+"""`sph-service hydrostatic` as a script: see `python clients/hydrostatic_check.py --help` and README.md ("Using the clients")."""
 
 import os
 import sys

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""`sph-service replay` as a script: see `python clients/replay.py --help` and docs/clients.md."""
+"""`sph-service replay` as a script: see `python clients/replay.py --help` and README.md ("Using the clients")."""
 
 import os
 import sys

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""`sph-service submit` as a script: see `python clients/submit_run.py --help` and docs/clients.md."""
+"""`sph-service submit` as a script: see `python clients/submit_run.py --help` and README.md ("Using the clients")."""
 
 import os
 import sys
