@@ -191,6 +191,20 @@ def test_state_round_trip_bit_identical(tmp_path):
         np.testing.assert_array_equal(getattr(a, k), getattr(b, k))
 
 
+def test_neighbour_list_overflow_grows_and_changes_nothing():
+    """A list too small for the neighbours is grown inside the step (the density pass
+    runs again); results are bit-identical to a run with room from the start."""
+    kw = dict(geometry__layers=4, geometry__per_layer=5, geometry__jitter=0.15, geometry__channel_length=0.2)
+    a = sim_of("paper_collapse", **kw)
+    b = sim_of("paper_collapse", **kw)
+    b._nbr = np.zeros((b.n, 1), dtype=np.int32)
+    a.advance_to(1.0, max_steps=40)
+    b.advance_to(1.0, max_steps=40)
+    assert b._nbr.shape[1] > 1  # the caller kept the size the stepper needed
+    for k in ("x", "v", "rho", "p", "a", "ids"):
+        np.testing.assert_array_equal(getattr(a, k), getattr(b, k))
+
+
 def test_float32_storage_runs():
     sim = sim_of("paper_collapse", integrator__precision="float32", geometry__layers=4, geometry__per_layer=4,
                  geometry__channel_length=0.2)

@@ -105,3 +105,16 @@ def test_required_sound_speed_eq25():
     """MODEL.md: about 18 m/s for n = 11, d = 0.016 m, k = 1."""
     c = K.required_sound_speed(11, 0.016, 9.81)
     assert 17.5 < c < 18.5
+
+
+@pytest.mark.parametrize("kind", list(K.KERNELS))
+@pytest.mark.parametrize("dim", [1, 2, 3])
+def test_kernel_from_q_squared_matches_kernel_of_q(kind, dim):
+    """The density pass evaluates W from q^2 (no square root for the composite kernel
+    and poly6): the same function up to round-off, also zero beyond the support."""
+    k = K.KERNELS[kind]
+    R = K.SUPPORT[k]
+    for q in np.linspace(0.0, R * 1.1, 997):
+        want = K.kernel_f.py_func(k, dim, q)
+        got = K.kernel_f_q2.py_func(k, dim, q * q)
+        assert got == pytest.approx(want, rel=1e-12, abs=1e-15)

@@ -109,6 +109,28 @@ def kernel_f(kind, dim, q):
 
 
 @njit(cache=True)
+def kernel_f_q2(kind, dim, q2):
+    """sigma_D * f(q) from q^2 = (r/h)^2: the same function as :func:`kernel_f`.
+
+    The composite kernel (14) and poly6 are polynomials in q^2, so the density pass
+    needs no square root for them (results differ from ``kernel_f(sqrt(q2))`` by
+    round-off only); the other kernels take the root here.
+    """
+    if kind == COMPOSITE:
+        if q2 >= 1.0:
+            return 0.0
+        s = 1.0 - q2
+        return s * s * (1.0 - composite_a(dim) * q2)
+    if kind == MULLER:
+        if q2 >= 1.0:
+            return 0.0
+        sg = 35.0 / 32.0 if dim == 1 else (4.0 / math.pi if dim == 2 else 315.0 / (64.0 * math.pi))
+        s = 1.0 - q2
+        return sg * s * s * s
+    return kernel_f(kind, dim, math.sqrt(q2))
+
+
+@njit(cache=True)
 def kernel_df(kind, deriv, dim, q, d_over_h):
     """sigma_D * f'(q): dW/dr = kernel_df(q) / h^(D+1). Zero outside the support.
 

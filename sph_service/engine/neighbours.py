@@ -70,16 +70,27 @@ def build_cell_list(x, n, origin, inv_cell, shape, strides, cell_of, cell_start,
 
     Writes cell_of[:n], cell_start[:n_cells + 1] and order[:n].
     """
+    for i in range(n):
+        cell_of[i] = cell_index(x[i], origin, inv_cell, shape, strides)
+    sort_into_cells(cell_of, n, cell_start, order)
+
+
+@njit(cache=True)
+def sort_into_cells(cell_of, n, cell_start, order):
+    """The counting sort of :func:`build_cell_list`, given cell_of[:n].
+
+    Split out so that the engine can compute the cell indices in a parallel loop; the
+    sort itself is serial (a few ns per particle) and stable, so ``order`` lists each
+    cell's particles in index order.
+    """
     n_cells = cell_start.shape[0] - 1
     for c in range(n_cells + 1):
         cell_start[c] = 0
     for i in range(n):
-        c = cell_index(x[i], origin, inv_cell, shape, strides)
-        cell_of[i] = c
-        cell_start[c + 1] += 1
+        cell_start[cell_of[i] + 1] += 1
     for c in range(n_cells):
         cell_start[c + 1] += cell_start[c]
-    # cursor: reuse order as scratch is unsafe; walk with a per-cell fill count
+    # cell_start[c] is used as cell c's fill cursor, which leaves it at the cell's end
     for i in range(n):
         c = cell_of[i]
         order[cell_start[c]] = i

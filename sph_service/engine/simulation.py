@@ -23,6 +23,16 @@ STATE_VERSION = 1
 SERIAL_BELOW = 4000
 
 
+def neighbour_capacity(dim: int, support: float, d: float) -> int:
+    """Initial slots per grain of the neighbour list: 1.5 times the grains of a dense
+    packing of spacing ``d`` [m] in a cube of side 2 H + d (H = ``support`` [m]), in
+    multiples of 4. 16 for the composite kernel in 2D (6-8 neighbours are usual); a
+    compressed scene that needs more grows the list (see stepper.py)."""
+    density = {1: 1.0, 2: 2.0 / np.sqrt(3.0), 3: np.sqrt(2.0)}[dim]  # grains per d^D
+    count = 1.5 * density * ((2.0 * support + d) / d) ** dim
+    return int(4 * np.ceil(count / 4.0))
+
+
 class DivergenceError(RuntimeError):
     """The run produced non-physical values; the message names step, time and grain."""
 
@@ -108,9 +118,13 @@ class Simulation:
         self._ps = np.zeros(n if spec.pressure else 0, dtype=f)
         self._pos_of = np.zeros(n, dtype=np.int64)
         self._flag = np.zeros(n, dtype=np.int64)  # per-grain divergence codes
+        # per-step neighbour list (stepper.py, density pass); grown when a grain overflows it
+        n_list = n if spec.pressure else 0
+        self._nbr = np.zeros((n_list, neighbour_capacity(dim, H, float(params[st.P_D]))), dtype=np.int32)
+        self._nbr_n = np.zeros(n_list, dtype=np.int32)
         self.clock = np.zeros(3, dtype=np.float64)  # t [s], step, forces initialised
         self.acc = np.zeros(st.N_ACC, dtype=np.float64)
-        self.status = np.zeros(4, dtype=np.int64)
+        self.status = np.zeros(5, dtype=np.int64)  # code, step, grain, n_boundary, list size
         self._advance = st.make_stepper(spec)
         self.energy0 = None
 
@@ -138,7 +152,7 @@ class Simulation:
 
     def _call_compiled(self, t_end: float, max_steps: int) -> int:
         g = self.grid
-        return self._advance(
+        code = self._advance(
             self.x, self.v, self.a, self.a_diss, self.a_bnd, self.rho, self.p, self.ids,
             self.bx, self.bv, self.brho, self.bp, self.bsrc, self.bwall, self.n_fixed,
             self.b_origin, self.b_count,
@@ -146,9 +160,14 @@ class Simulation:
             g.origin, 1.0 / g.cell, g.shape, g.strides, g.offsets,
             self.cell_of, self.cell_start, self.order, self.bcell_of, self.bcell_start, self.border,
             self.tmp_vec, self.tmp_sca, self.tmp_id, self.bin_acc,
-            self._xs, self._vs, self._rs, self._ps, self._pos_of, self._flag,
+            self._xs, self._vs, self._rs, self._ps, self._pos_of, self._flag, self._nbr, self._nbr_n,
             self.clock, self.acc, self.status, float(t_end), int(max_steps),
         )  # fmt: skip
+        if self.status[4] > self._nbr.shape[1]:
+            # some grain had more neighbours than the list holds: the stepper used a
+            # bigger list for the rest of that call; keep that size from now on
+            self._nbr = np.zeros((self._nbr.shape[0], int(self.status[4])), dtype=np.int32)
+        return code
 
     def initialise(self):
         """Evaluate densities, pressures and forces at the current positions."""

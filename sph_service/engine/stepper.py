@@ -33,8 +33,8 @@ import numpy as np
 from numba import njit, prange
 
 from .eos import density_from_pressure, pressure
-from .kernels import COMPOSITE, DERIV_COMPOSITE, SUPPORT_TOL, kernel_df, kernel_f
-from .neighbours import build_cell_list, cell_index
+from .kernels import SUPPORT_TOL, kernel_df, kernel_f_q2
+from .neighbours import build_cell_list, cell_index, sort_into_cells
 
 # --- params[] layout (all SI units) -------------------------------------------------
 P_H = 0  # smoothing length h [m]
@@ -133,7 +133,7 @@ def make_stepper(spec: StepperSpec):
         origin, inv_cell, shape, strides, offsets,
         cell_of, cell_start, order, bcell_of, bcell_start, border,
         tmp_vec, tmp_sca, tmp_id, bin_acc,
-        xs, vs, rs, ps, pos_of, flag,
+        xs, vs, rs, ps, pos_of, flag, nbr, nbr_n,
         clock, acc, status, t_end, max_steps,
     ):  # fmt: skip
         n = x.shape[0]
@@ -147,6 +147,9 @@ def make_stepper(spec: StepperSpec):
         gamma = params[P_GAMMA]
         mu = params[P_MU]
         eps_h2 = params[P_EPS] * h * h
+        mu_hc = mu * h * c
+        inv_h = 1.0 / h
+        inv_h2 = 1.0 / (h * h)
         cu = params[P_CU]
         d = params[P_D]
         d_over_h = d / h
@@ -163,6 +166,7 @@ def make_stepper(spec: StepperSpec):
         steps_done = 0
         n_b = n_fixed
         status[0] = OK
+        status[4] = nbr.shape[1]
         # max |u|^2 for the CFL step: here once, then in the fused end-of-step pass
         vmax2 = max_speed2(v, n)
 
@@ -253,8 +257,11 @@ def make_stepper(spec: StepperSpec):
                     return bad_code
 
             # ================= force evaluation at the new positions =================
-            # ---- bin the grains; every REORDER steps, permute them into cell order --
-            build_cell_list(x, n, origin, inv_cell, shape, strides, cell_of, cell_start, order)
+            # ---- bin the grains: cell indices in parallel, then the serial sort ------
+            for i in prange(n):
+                cell_of[i] = cell_index(x[i], origin, inv_cell, shape, strides)
+            sort_into_cells(cell_of, n, cell_start, order)
+            # ---- every REORDER steps, permute the grains into cell order -------------
             if step % REORDER == 0:
                 for s in prange(n):
                     j = order[s]
@@ -299,15 +306,27 @@ def make_stepper(spec: StepperSpec):
                     for k in range(DIM):
                         vs[s, k] = v[j, k]
             # ---- mirror ghosts of grains within H of an active wall ---------------
+            # Which walls each grain is near (a bit per wall) is found in parallel,
+            # into the tmp_id scratch; the ghosts are then appended serially, in
+            # (grain, wall) order, reading one word per grain.
             n_b = n_fixed
             if WALLS:
+                n_w = walls.shape[0]
+                for i in prange(n):
+                    bits = 0
+                    for w in range(n_w):
+                        if walls[w, W_ACTIVE] != 0.0:
+                            ax = int(walls[w, W_AXIS])
+                            if abs(x[i, ax] - walls[w, W_POS]) <= H and x[i, VERT] >= walls[w, W_YLOW]:
+                                bits |= 1 << w
+                    tmp_id[i] = bits
                 for i in range(n):
-                    for w in range(walls.shape[0]):
-                        if walls[w, W_ACTIVE] == 0.0:
-                            continue
-                        ax = int(walls[w, W_AXIS])
-                        pos = walls[w, W_POS]
-                        if abs(x[i, ax] - pos) <= H and x[i, VERT] >= walls[w, W_YLOW]:
+                    if tmp_id[i] == 0:
+                        continue
+                    for w in range(n_w):
+                        if tmp_id[i] & (1 << w):
+                            ax = int(walls[w, W_AXIS])
+                            pos = walls[w, W_POS]
                             for k in range(DIM):
                                 bx[n_b, k] = x[i, k]
                                 bv[n_b, k] = v[i, k]
@@ -319,42 +338,78 @@ def make_stepper(spec: StepperSpec):
             if BOUNDARY:
                 build_cell_list(bx, n_b, origin, inv_cell, shape, strides, bcell_of, bcell_start, border)
 
-            # ---- density (10) and pressure (5) ----------------------------------
-            # Neighbour cells are walked a row (3 cells along axis 0) at a time: one
-            # contiguous range of the cell-ordered grains. A row holding boundary
-            # particles is walked cell by cell, grains then boundary, the order of
-            # the sums being that of a cell-by-cell walk either way.
-            if PRESSURE and params[P_FROZEN_DENSITY] == 0.0:
-                for si in prange(n):
-                    i = order[si]
-                    ci = cell_of[i]
-                    xi0 = x[i, 0]
-                    xi1 = x[i, 1] if DIM > 1 else x[i, 0]
-                    xi2 = x[i, 2] if DIM > 2 else x[i, 0]
-                    s_w = 0.0
-                    for o in range(0, n_off, 3):
-                        cc = ci + offsets[o]
-                        n_sub = 1
-                        if BOUNDARY:
-                            if bcell_start[cc + 3] > bcell_start[cc]:
-                                n_sub = 3
-                        for sub in range(n_sub):
-                            if n_sub == 1:
-                                lo = cell_start[cc]
-                                hi = cell_start[cc + 3]
-                            else:
-                                lo = cell_start[cc + sub]
-                                hi = cell_start[cc + sub + 1]
-                            for s in range(lo, hi):
-                                s_w += pair_w(KERNEL, DIM, xi0, xi1, xi2, xs, s, H2, h)
-                            if BOUNDARY and n_sub == 3:
-                                for s in range(bcell_start[cc + sub], bcell_start[cc + sub + 1]):
-                                    s_w += pair_w(KERNEL, DIM, xi0, xi1, xi2, bx, border[s], H2, h)
-                    rho[i] = m * s_w * inv_hd
-                    p[i] = pressure(rho[i], rho0, c2, gamma)
-                    rs[si] = rho[i]
-                    ps[si] = p[i]
+            # ---- neighbour list, density (10) and pressure (5) ------------------
+            # One walk over the neighbour cells per grain sums its density and records
+            # its neighbours within the support (r^2 <= H2, itself excluded), in walk
+            # order: the cell-ordered index s of a grain, or -1 - j for boundary
+            # particle j. Positions do not change before the force pass, which then
+            # loops over these ~6-8 true neighbours only, instead of re-testing the
+            # ~10 candidates of 9 cells (composite kernel, R = 1) with unpredictable
+            # branches. The list is built even with frozen densities (forces need it).
+            #
+            # Cells are walked a row (3 cells along axis 0) at a time: one contiguous
+            # range of the cell-ordered grains. A row holding boundary particles is
+            # walked cell by cell, grains then boundary, the order of the sums being
+            # that of a cell-by-cell walk either way.
+            #
+            # Capacity (jax-md style): nbr has a fixed number of slots per grain. The
+            # append is branch-free and clamped to the last slot; when some grain has
+            # more neighbours the pass runs again with a bigger list (the pass only
+            # reads positions, so it can be repeated), and status[4] tells the caller
+            # to keep the bigger size for its next call.
             if PRESSURE:
+                frozen = params[P_FROZEN_DENSITY] != 0.0
+                while True:
+                    cap = nbr.shape[1]
+                    most = 0
+                    for si in prange(n):
+                        i = order[si]
+                        ci = cell_of[i]
+                        xi0 = x[i, 0]
+                        xi1 = x[i, 1] if DIM > 1 else 0.0
+                        xi2 = x[i, 2] if DIM > 2 else 0.0
+                        s_w = 0.0
+                        cnt = 0
+                        for o in range(0, n_off, 3):
+                            cc = ci + offsets[o]
+                            n_sub = 1
+                            if BOUNDARY:
+                                if bcell_start[cc + 3] > bcell_start[cc]:
+                                    n_sub = 3
+                            for sub in range(n_sub):
+                                if n_sub == 1:
+                                    lo = cell_start[cc]
+                                    hi = cell_start[cc + 3]
+                                else:
+                                    lo = cell_start[cc + sub]
+                                    hi = cell_start[cc + sub + 1]
+                                for s in range(lo, hi):
+                                    r2 = dist2(DIM, xi0, xi1, xi2, xs, s)
+                                    inside = r2 <= H2
+                                    w = kernel_f_q2(KERNEL, DIM, r2 * inv_h2)
+                                    s_w += w if inside else 0.0
+                                    nbr[i, min(cnt, cap - 1)] = s
+                                    cnt += 1 if inside and s != si else 0
+                                if BOUNDARY and n_sub == 3:
+                                    for sb in range(bcell_start[cc + sub], bcell_start[cc + sub + 1]):
+                                        j = border[sb]
+                                        r2 = dist2(DIM, xi0, xi1, xi2, bx, j)
+                                        inside = r2 <= H2
+                                        w = kernel_f_q2(KERNEL, DIM, r2 * inv_h2)
+                                        s_w += w if inside else 0.0
+                                        nbr[i, min(cnt, cap - 1)] = -1 - j
+                                        cnt += 1 if inside else 0
+                        nbr_n[i] = cnt
+                        most = max(most, cnt)
+                        if not frozen:
+                            rho[i] = m * s_w * inv_hd
+                            p[i] = pressure(rho[i], rho0, c2, gamma)
+                        rs[si] = rho[i]
+                        ps[si] = p[i]
+                    if most <= cap:
+                        break
+                    nbr = np.empty((nbr.shape[0], most + most // 2), dtype=np.int32)
+                    status[4] = nbr.shape[1]
                 # ---- bottom particles: pressure extrapolated from the grains above --
                 if BOTTOM_ON:
                     extrapolate_bottom_pressure(
@@ -363,20 +418,17 @@ def make_stepper(spec: StepperSpec):
                     )  # fmt: skip
                     for k in range(n_fixed):
                         brho[k] = density_from_pressure(bp[k], rho0, c2, gamma)
+                # ---- ghosts carry their grain's density and pressure ---------------
                 for k in range(n_fixed, n_b):
                     brho[k] = rho[bsrc[k]]
                     bp[k] = p[bsrc[k]]
-                if params[P_FROZEN_DENSITY] != 0.0:
-                    for s in prange(n):
-                        j = order[s]
-                        rs[s] = rho[j]
-                        ps[s] = p[j]
 
-            # ---- accelerations (11), with the divergence checks ------------------
+            # ---- accelerations (11) over the neighbour list, with divergence checks --
+            # grain-grain and grain-boundary pairs share one loop body; they differ in
+            # where the neighbour's fields are read and in which sum (a_i vs a_bnd)
+            # the pressure force goes to.
             n_bad = 0
             for i in prange(n):
-                ci = cell_of[i]
-                si = pos_of[i]
                 ai0 = 0.0
                 ai1 = 0.0
                 ai2 = 0.0
@@ -387,122 +439,85 @@ def make_stepper(spec: StepperSpec):
                 bi1 = 0.0
                 bi2 = 0.0
                 if PRESSURE:
+                    xi0 = x[i, 0]
+                    xi1 = x[i, 1] if DIM > 1 else 0.0
+                    xi2 = x[i, 2] if DIM > 2 else 0.0
+                    vi0 = 0.0
+                    vi1 = 0.0
+                    vi2 = 0.0
+                    if DISS:
+                        vi0 = v[i, 0]
+                        vi1 = v[i, 1] if DIM > 1 else 0.0
+                        vi2 = v[i, 2] if DIM > 2 else 0.0
                     rhoi = rho[i]
                     pi_ = p[i]
                     inv_rhoi = 1.0 / rhoi
-                    for o in range(0, n_off, 3):
-                        cc = ci + offsets[o]
-                        n_sub = 1
+                    for k in range(nbr_n[i]):
+                        s = nbr[i, k]
+                        grain = True
                         if BOUNDARY:
-                            if bcell_start[cc + 3] > bcell_start[cc]:
-                                n_sub = 3
-                        for sub in range(n_sub):
-                            if n_sub == 1:
-                                lo = cell_start[cc]
-                                hi = cell_start[cc + 3]
-                            else:
-                                lo = cell_start[cc + sub]
-                                hi = cell_start[cc + sub + 1]
-                            for s in range(lo, hi):
-                                if s == si:
-                                    continue
-                                e0 = x[i, 0] - xs[s, 0]
-                                e1 = x[i, 1] - xs[s, 1] if DIM > 1 else 0.0
-                                e2 = x[i, 2] - xs[s, 2] if DIM > 2 else 0.0
-                                r2 = e0 * e0 + e1 * e1 + e2 * e2
-                                if r2 > H2:
-                                    continue
-                                if r2 <= tiny2:
-                                    # coincident grains: an antisymmetric direction by id
-                                    r = 0.0
-                                    e0 = 1.0 if ids[i] > ids[order[s]] else -1.0
-                                    e1 = 0.0
-                                    e2 = 0.0
-                                else:
-                                    r = math.sqrt(r2)
-                                    e0 /= r
-                                    e1 /= r
-                                    e2 /= r
-                                dwdr = kernel_df(KERNEL, DERIV, DIM, r / h, d_over_h) * inv_hd1
-                                rhoj = rs[s]
-                                f = (pi_ + ps[s]) * inv_rhoi / rhoj  # (P_i + P_j) / (rho_i rho_j)
-                                fd = 0.0
-                                if DISS:
-                                    vdx = (v[i, 0] - vs[s, 0]) * e0
-                                    if DIM > 1:
-                                        vdx += (v[i, 1] - vs[s, 1]) * e1
-                                    if DIM > 2:
-                                        vdx += (v[i, 2] - vs[s, 2]) * e2
-                                    vdx *= r
-                                    if vdx < 0.0:
-                                        fd = -mu * h * c * vdx / (0.5 * (rhoi + rhoj) * (r2 + eps_h2))
-                                g_ = -m * dwdr
-                                ai0 += g_ * f * e0
-                                ai1 += g_ * f * e1
-                                ai2 += g_ * f * e2
-                                if DISS:
-                                    di0 += g_ * fd * e0
-                                    di1 += g_ * fd * e1
-                                    di2 += g_ * fd * e2
-                            if BOUNDARY and n_sub == 3:
-                                for s in range(bcell_start[cc + sub], bcell_start[cc + sub + 1]):
-                                    j = border[s]
-                                    e0 = x[i, 0] - bx[j, 0]
-                                    e1 = x[i, 1] - bx[j, 1] if DIM > 1 else 0.0
-                                    e2 = x[i, 2] - bx[j, 2] if DIM > 2 else 0.0
-                                    r2 = e0 * e0 + e1 * e1 + e2 * e2
-                                    if r2 > H2:
-                                        continue
-                                    if r2 <= tiny2:
-                                        # a grain on a wall (its ghost on it) or on a bottom
-                                        # particle: push it into the domain
-                                        r = 0.0
-                                        e0 = 0.0
-                                        e1 = 0.0
-                                        e2 = 0.0
-                                        if bsrc[j] == BOTTOM:
-                                            if VERT == 0:
-                                                e0 = 1.0
-                                            elif VERT == 1:
-                                                e1 = 1.0
-                                            else:
-                                                e2 = 1.0
-                                        else:
-                                            ax = int(walls[bwall[j], W_AXIS])
-                                            mid = 0.5 * (dom_lo[ax] + dom_hi[ax])
-                                            sgn = 1.0 if mid > walls[bwall[j], W_POS] else -1.0
-                                            if ax == 0:
-                                                e0 = sgn
-                                            elif ax == 1:
-                                                e1 = sgn
-                                            else:
-                                                e2 = sgn
-                                    else:
-                                        r = math.sqrt(r2)
-                                        e0 /= r
-                                        e1 /= r
-                                        e2 /= r
-                                    dwdr = kernel_df(KERNEL, DERIV, DIM, r / h, d_over_h) * inv_hd1
-                                    rhoj = brho[j]
-                                    f = (pi_ + bp[j]) * inv_rhoi / rhoj
-                                    fd = 0.0
-                                    if DISS:
-                                        vdx = (v[i, 0] - bv[j, 0]) * e0
-                                        if DIM > 1:
-                                            vdx += (v[i, 1] - bv[j, 1]) * e1
-                                        if DIM > 2:
-                                            vdx += (v[i, 2] - bv[j, 2]) * e2
-                                        vdx *= r
-                                        if vdx < 0.0:
-                                            fd = -mu * h * c * vdx / (0.5 * (rhoi + rhoj) * (r2 + eps_h2))
-                                    g_ = -m * dwdr
-                                    bi0 += g_ * f * e0
-                                    bi1 += g_ * f * e1
-                                    bi2 += g_ * f * e2
-                                    if DISS:
-                                        di0 += g_ * fd * e0
-                                        di1 += g_ * fd * e1
-                                        di2 += g_ * fd * e2
+                            grain = s >= 0
+                        vj0 = 0.0
+                        vj1 = 0.0
+                        vj2 = 0.0
+                        if grain:
+                            xj0 = xs[s, 0]
+                            xj1 = xs[s, 1] if DIM > 1 else 0.0
+                            xj2 = xs[s, 2] if DIM > 2 else 0.0
+                            rhoj = rs[s]
+                            pj = ps[s]
+                            if DISS:
+                                vj0 = vs[s, 0]
+                                vj1 = vs[s, 1] if DIM > 1 else 0.0
+                                vj2 = vs[s, 2] if DIM > 2 else 0.0
+                        else:
+                            j = -1 - s
+                            xj0 = bx[j, 0]
+                            xj1 = bx[j, 1] if DIM > 1 else 0.0
+                            xj2 = bx[j, 2] if DIM > 2 else 0.0
+                            rhoj = brho[j]
+                            pj = bp[j]
+                            if DISS:
+                                vj0 = bv[j, 0]
+                                vj1 = bv[j, 1] if DIM > 1 else 0.0
+                                vj2 = bv[j, 2] if DIM > 2 else 0.0
+                        e0 = xi0 - xj0
+                        e1 = xi1 - xj1
+                        e2 = xi2 - xj2
+                        r2 = e0 * e0 + e1 * e1 + e2 * e2
+                        if r2 <= tiny2:
+                            # coincident pair: a fixed direction (by id; into the domain)
+                            r = 0.0
+                            e0, e1, e2 = coincident_direction(
+                                VERT, s, ids[i], ids, order, bsrc, bwall, walls, dom_lo, dom_hi
+                            )
+                        else:
+                            r = math.sqrt(r2)
+                            inv_r = 1.0 / r
+                            e0 *= inv_r
+                            e1 *= inv_r
+                            e2 *= inv_r
+                        dwdr = kernel_df(KERNEL, DERIV, DIM, r * inv_h, d_over_h) * inv_hd1
+                        g_ = -m * dwdr
+                        f = (pi_ + pj) * inv_rhoi / rhoj  # (P_i + P_j) / (rho_i rho_j)
+                        gf = g_ * f
+                        if grain:
+                            ai0 += gf * e0
+                            ai1 += gf * e1
+                            ai2 += gf * e2
+                        else:
+                            bi0 += gf * e0
+                            bi1 += gf * e1
+                            bi2 += gf * e2
+                        if DISS:
+                            vdx = ((vi0 - vj0) * e0 + (vi1 - vj1) * e1 + (vi2 - vj2) * e2) * r
+                            # Pi_ij only for approaching pairs; a select, not a branch (the
+                            # sign of u_ij . x_ij is unpredictable)
+                            vdx = vdx if vdx < 0.0 else 0.0
+                            gd = g_ * (-mu_hc * vdx / (0.5 * (rhoi + rhoj) * (r2 + eps_h2)))
+                            di0 += gd * e0
+                            di1 += gd * e1
+                            di2 += gd * e2
                 a[i, 0] = ai0 + bi0 + di0
                 if DIM > 1:
                     a[i, 1] = ai1 + bi1 + di1
@@ -670,24 +685,36 @@ def max_speed2(v, n):
     return vmax2
 
 
-@njit(cache=True)
-def pair_w(kind, dim, xi0, xi1, xi2, xj, j, H2, h):
-    """sigma_D f(q) of the pair (i, j) where x_i = (xi0, xi1, xi2), 0 beyond the support.
-
-    Computed without a branch on the distance (the select is cheaper than a
-    mispredicted jump), with the same arithmetic as a plain ``if r2 <= H2`` test.
-    """
+@njit(cache=True, inline="always")
+def dist2(dim, xi0, xi1, xi2, xj, j):
+    """|x_i - x_j|^2 with x_i = (xi0, xi1, xi2) and x_j the row j of ``xj``."""
     dx = xi0 - xj[j, 0]
-    r2 = 0.0
-    r2 += dx * dx
+    r2 = dx * dx
     if dim > 1:
         dx = xi1 - xj[j, 1]
         r2 += dx * dx
     if dim > 2:
         dx = xi2 - xj[j, 2]
         r2 += dx * dx
-    w = kernel_f(kind, dim, math.sqrt(r2) / h)
-    return w if r2 <= H2 else 0.0
+    return r2
 
 
-_ = (COMPOSITE, DERIV_COMPOSITE, cell_index)
+@njit(cache=True)
+def coincident_direction(vert, s, id_i, ids, order, bsrc, bwall, walls, dom_lo, dom_hi):
+    """The unit pair direction e_ij used when x_i = x_j (r_ij below 1e-12 h).
+
+    ``s`` is a neighbour-list entry. Two grains: +-e_0 by id, so that the pair forces
+    stay antisymmetric. A grain on a wall (on its own ghost) or on a bottom particle:
+    the wall's normal into the domain, or up.
+    """
+    if s >= 0:
+        return (1.0 if id_i > ids[order[s]] else -1.0), 0.0, 0.0
+    j = -1 - s
+    if bsrc[j] == BOTTOM:
+        ax = vert
+        sgn = 1.0
+    else:
+        ax = int(walls[bwall[j], W_AXIS])
+        mid = 0.5 * (dom_lo[ax] + dom_hi[ax])
+        sgn = 1.0 if mid > walls[bwall[j], W_POS] else -1.0
+    return (sgn if ax == 0 else 0.0), (sgn if ax == 1 else 0.0), (sgn if ax == 2 else 0.0)
