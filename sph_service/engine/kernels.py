@@ -116,16 +116,14 @@ def kernel_f_q2(kind, dim, q2):
     needs no square root for them (results differ from ``kernel_f(sqrt(q2))`` by
     round-off only); the other kernels take the root here.
     """
+    # max(1 - q^2, 0) zeroes both beyond the support without a branch (a branch on
+    # q^2 >= 1 is mispredicted for a third of the candidates of a cell walk)
     if kind == COMPOSITE:
-        if q2 >= 1.0:
-            return 0.0
-        s = 1.0 - q2
+        s = max(1.0 - q2, 0.0)
         return s * s * (1.0 - composite_a(dim) * q2)
     if kind == MULLER:
-        if q2 >= 1.0:
-            return 0.0
         sg = 35.0 / 32.0 if dim == 1 else (4.0 / math.pi if dim == 2 else 315.0 / (64.0 * math.pi))
-        s = 1.0 - q2
+        s = max(1.0 - q2, 0.0)
         return sg * s * s * s
     return kernel_f(kind, dim, math.sqrt(q2))
 

@@ -111,10 +111,11 @@ class Simulation:
         self.tmp_sca = np.zeros(n, dtype=f)
         self.tmp_id = np.zeros(n, dtype=np.int64)
         self.bin_acc = np.zeros((max(n_fixed, 1), 5), dtype=np.float64)
-        # the grains' x (and u, rho, p) in cell order, for the neighbour loops
+        # the grains' x (and u, rho, 1/rho, p) in cell order, for the neighbour loops
         self._xs = np.zeros((n, dim), dtype=f)
         self._vs = np.zeros((n if spec.dissipation else 0, dim), dtype=f)
         self._rs = np.zeros(n if spec.pressure else 0, dtype=f)
+        self._irs = np.zeros(n if spec.pressure else 0, dtype=f)  # 1 / rho, for the force pass
         self._ps = np.zeros(n if spec.pressure else 0, dtype=f)
         self._pos_of = np.zeros(n, dtype=np.int64)
         self._flag = np.zeros(n, dtype=np.int64)  # per-grain divergence codes
@@ -160,7 +161,7 @@ class Simulation:
             g.origin, 1.0 / g.cell, g.shape, g.strides, g.offsets,
             self.cell_of, self.cell_start, self.order, self.bcell_of, self.bcell_start, self.border,
             self.tmp_vec, self.tmp_sca, self.tmp_id, self.bin_acc,
-            self._xs, self._vs, self._rs, self._ps, self._pos_of, self._flag, self._nbr, self._nbr_n,
+            self._xs, self._vs, self._rs, self._irs, self._ps, self._pos_of, self._flag, self._nbr, self._nbr_n,
             self.clock, self.acc, self.status, float(t_end), int(max_steps),
         )  # fmt: skip
         if self.status[4] > self._nbr.shape[1]:

@@ -133,7 +133,7 @@ def make_stepper(spec: StepperSpec):
         origin, inv_cell, shape, strides, offsets,
         cell_of, cell_start, order, bcell_of, bcell_start, border,
         tmp_vec, tmp_sca, tmp_id, bin_acc,
-        xs, vs, rs, ps, pos_of, flag, nbr, nbr_n,
+        xs, vs, rs, irs, ps, pos_of, flag, nbr, nbr_n,
         clock, acc, status, t_end, max_steps,
     ):  # fmt: skip
         n = x.shape[0]
@@ -348,9 +348,7 @@ def make_stepper(spec: StepperSpec):
             # branches. The list is built even with frozen densities (forces need it).
             #
             # Cells are walked a row (3 cells along axis 0) at a time: one contiguous
-            # range of the cell-ordered grains. A row holding boundary particles is
-            # walked cell by cell, grains then boundary, the order of the sums being
-            # that of a cell-by-cell walk either way.
+            # range of the cell-ordered grains, then of the boundary particles.
             #
             # Capacity (jax-md style): nbr has a fixed number of slots per grain. The
             # append is branch-free and clamped to the last slot; when some grain has
@@ -365,46 +363,45 @@ def make_stepper(spec: StepperSpec):
                     for si in prange(n):
                         i = order[si]
                         ci = cell_of[i]
+                        # (the prange index is unsigned: compared with the signed s it
+                        # would be converted to float)
+                        s_self = np.int64(si)
                         xi0 = x[i, 0]
                         xi1 = x[i, 1] if DIM > 1 else 0.0
                         xi2 = x[i, 2] if DIM > 2 else 0.0
                         s_w = 0.0
                         cnt = 0
+                        # grains: each row of 3 cells is one contiguous range
                         for o in range(0, n_off, 3):
                             cc = ci + offsets[o]
-                            n_sub = 1
-                            if BOUNDARY:
-                                if bcell_start[cc + 3] > bcell_start[cc]:
-                                    n_sub = 3
-                            for sub in range(n_sub):
-                                if n_sub == 1:
-                                    lo = cell_start[cc]
-                                    hi = cell_start[cc + 3]
-                                else:
-                                    lo = cell_start[cc + sub]
-                                    hi = cell_start[cc + sub + 1]
-                                for s in range(lo, hi):
-                                    r2 = dist2(DIM, xi0, xi1, xi2, xs, s)
+                            for s in range(cell_start[cc], cell_start[cc + 3]):
+                                # branch-free: ~1/3 of the candidates are outside
+                                r2 = dist2(DIM, xi0, xi1, xi2, xs, s)
+                                inside = r2 <= H2
+                                w = kernel_f_q2(KERNEL, DIM, r2 * inv_h2)
+                                s_w += w if inside else 0.0
+                                nbr[i, min(cnt, cap - 1)] = s
+                                cnt += inside & (s != s_self)
+                        # boundary particles (ghosts, bottom row): rows of their own
+                        # cell list, empty away from the walls and the bottom
+                        if BOUNDARY:
+                            for o in range(0, n_off, 3):
+                                cc = ci + offsets[o]
+                                for sb in range(bcell_start[cc], bcell_start[cc + 3]):
+                                    j = border[sb]
+                                    r2 = dist2(DIM, xi0, xi1, xi2, bx, j)
                                     inside = r2 <= H2
                                     w = kernel_f_q2(KERNEL, DIM, r2 * inv_h2)
                                     s_w += w if inside else 0.0
-                                    nbr[i, min(cnt, cap - 1)] = s
-                                    cnt += 1 if inside and s != si else 0
-                                if BOUNDARY and n_sub == 3:
-                                    for sb in range(bcell_start[cc + sub], bcell_start[cc + sub + 1]):
-                                        j = border[sb]
-                                        r2 = dist2(DIM, xi0, xi1, xi2, bx, j)
-                                        inside = r2 <= H2
-                                        w = kernel_f_q2(KERNEL, DIM, r2 * inv_h2)
-                                        s_w += w if inside else 0.0
-                                        nbr[i, min(cnt, cap - 1)] = -1 - j
-                                        cnt += 1 if inside else 0
+                                    nbr[i, min(cnt, cap - 1)] = -1 - j
+                                    cnt += inside
                         nbr_n[i] = cnt
                         most = max(most, cnt)
                         if not frozen:
                             rho[i] = m * s_w * inv_hd
                             p[i] = pressure(rho[i], rho0, c2, gamma)
                         rs[si] = rho[i]
+                        irs[si] = 1.0 / rho[i]
                         ps[si] = p[i]
                     if most <= cap:
                         break
@@ -465,6 +462,7 @@ def make_stepper(spec: StepperSpec):
                             xj1 = xs[s, 1] if DIM > 1 else 0.0
                             xj2 = xs[s, 2] if DIM > 2 else 0.0
                             rhoj = rs[s]
+                            inv_rhoj = irs[s]
                             pj = ps[s]
                             if DISS:
                                 vj0 = vs[s, 0]
@@ -476,6 +474,7 @@ def make_stepper(spec: StepperSpec):
                             xj1 = bx[j, 1] if DIM > 1 else 0.0
                             xj2 = bx[j, 2] if DIM > 2 else 0.0
                             rhoj = brho[j]
+                            inv_rhoj = 1.0 / rhoj
                             pj = bp[j]
                             if DISS:
                                 vj0 = bv[j, 0]
@@ -485,21 +484,34 @@ def make_stepper(spec: StepperSpec):
                         e1 = xi1 - xj1
                         e2 = xi2 - xj2
                         r2 = e0 * e0 + e1 * e1 + e2 * e2
+                        vdx = 0.0  # u_ij . x_ij
+                        inv_den = 0.0  # 1 / (rho_bar_ij (r^2 + eps h^2)), for Pi_ij
+                        if DISS:
+                            vdx = (vi0 - vj0) * e0 + (vi1 - vj1) * e1 + (vi2 - vj2) * e2
+                            den = 0.5 * (rhoi + rhoj) * (r2 + eps_h2)
                         if r2 <= tiny2:
                             # coincident pair: a fixed direction (by id; into the domain)
                             r = 0.0
                             e0, e1, e2 = coincident_direction(
                                 VERT, s, ids[i], ids, order, bsrc, bwall, walls, dom_lo, dom_hi
                             )
+                            vdx = 0.0
                         else:
                             r = math.sqrt(r2)
-                            inv_r = 1.0 / r
+                            if DISS:
+                                # one division gives both 1/r and 1/den (the divider is
+                                # the bottleneck of this loop)
+                                inv = 1.0 / (r * den)
+                                inv_r = inv * den
+                                inv_den = inv * r
+                            else:
+                                inv_r = 1.0 / r
                             e0 *= inv_r
                             e1 *= inv_r
                             e2 *= inv_r
                         dwdr = kernel_df(KERNEL, DERIV, DIM, r * inv_h, d_over_h) * inv_hd1
                         g_ = -m * dwdr
-                        f = (pi_ + pj) * inv_rhoi / rhoj  # (P_i + P_j) / (rho_i rho_j)
+                        f = (pi_ + pj) * inv_rhoi * inv_rhoj  # (P_i + P_j) / (rho_i rho_j)
                         gf = g_ * f
                         if grain:
                             ai0 += gf * e0
@@ -510,11 +522,10 @@ def make_stepper(spec: StepperSpec):
                             bi1 += gf * e1
                             bi2 += gf * e2
                         if DISS:
-                            vdx = ((vi0 - vj0) * e0 + (vi1 - vj1) * e1 + (vi2 - vj2) * e2) * r
                             # Pi_ij only for approaching pairs; a select, not a branch (the
                             # sign of u_ij . x_ij is unpredictable)
                             vdx = vdx if vdx < 0.0 else 0.0
-                            gd = g_ * (-mu_hc * vdx / (0.5 * (rhoi + rhoj) * (r2 + eps_h2)))
+                            gd = g_ * (-mu_hc * vdx * inv_den)
                             di0 += gd * e0
                             di1 += gd * e1
                             di2 += gd * e2
