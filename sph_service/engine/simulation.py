@@ -24,12 +24,13 @@ SERIAL_BELOW = 4000
 
 
 def neighbour_capacity(dim: int, support: float, d: float) -> int:
-    """Initial slots per grain of the neighbour list: 1.5 times the grains of a dense
-    packing of spacing ``d`` [m] in a cube of side 2 H + d (H = ``support`` [m]), in
-    multiples of 4. 16 for the composite kernel in 2D (6-8 neighbours are usual); a
-    compressed scene that needs more grows the list (see stepper.py)."""
+    """Initial slots per grain of the neighbour list (stepper.py, density pass): room
+    for 1.75 times the mean number of candidates, the grains of a dense packing of
+    spacing ``d`` [m] in the 3^D cells of side H = ``support`` [m] around a grain, in
+    multiples of 4: 20 for the composite kernel in 2D (10.4 candidates, 6-8 of them
+    neighbours). A more crowded scene grows the list."""
     density = {1: 1.0, 2: 2.0 / np.sqrt(3.0), 3: np.sqrt(2.0)}[dim]  # grains per d^D
-    count = 1.5 * density * ((2.0 * support + d) / d) ** dim
+    count = 1.75 * density * (3.0 * support / d) ** dim
     return int(4 * np.ceil(count / 4.0))
 
 

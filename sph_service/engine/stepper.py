@@ -123,6 +123,10 @@ def make_stepper(spec: StepperSpec):
     RELAX = spec.relaxation
     FRICTION = spec.friction
     REORDER = spec.reorder_interval
+    # the middle one of the 3^(D-1) rows of 3 cells (Grid.offsets is sorted): the
+    # grain's own row
+    O_MID = (3 ** (DIM - 1) // 2) * 3
+    W0 = kernel_f_q2.py_func(KERNEL, DIM, 0.0)  # sigma_D f(0), the self term of (10)
 
     @njit(cache=True, parallel=True, fastmath=False)
     def advance(
@@ -350,9 +354,10 @@ def make_stepper(spec: StepperSpec):
             # Cells are walked a row (3 cells along axis 0) at a time: one contiguous
             # range of the cell-ordered grains, then of the boundary particles.
             #
-            # Capacity (jax-md style): nbr has a fixed number of slots per grain. The
-            # append is branch-free and clamped to the last slot; when some grain has
-            # more neighbours the pass runs again with a bigger list (the pass only
+            # Capacity (jax-md style): nbr has a fixed number of slots per grain, which
+            # must hold all its *candidates* (the grains and boundary particles of its
+            # 3^D cells, itself excepted), so that the append needs no bound check.
+            # When some grain has more, the pass runs again with a bigger list (it only
             # reads positions, so it can be repeated), and status[4] tells the caller
             # to keep the bigger size for its next call.
             if PRESSURE:
@@ -363,40 +368,47 @@ def make_stepper(spec: StepperSpec):
                     for si in prange(n):
                         i = order[si]
                         ci = cell_of[i]
-                        # (the prange index is unsigned: compared with the signed s it
-                        # would be converted to float)
+                        # the prange index is unsigned; s_self is the signed position
                         s_self = np.int64(si)
+                        n_cand = -1
+                        for o in range(0, n_off, 3):
+                            cc = ci + offsets[o]
+                            n_cand += cell_start[cc + 3] - cell_start[cc]
+                            if BOUNDARY:
+                                n_cand += bcell_start[cc + 3] - bcell_start[cc]
+                        most = max(most, n_cand)
+                        if n_cand > cap:
+                            continue  # the pass is run again with room for it
                         xi0 = x[i, 0]
                         xi1 = x[i, 1] if DIM > 1 else 0.0
                         xi2 = x[i, 2] if DIM > 2 else 0.0
-                        s_w = 0.0
+                        row = nbr[i]
+                        s_w = W0  # the grain itself (r = 0)
                         cnt = 0
-                        # grains: each row of 3 cells is one contiguous range
+                        # grains: each row of 3 cells is one contiguous range; the
+                        # middle row holds the grain itself, which is skipped
                         for o in range(0, n_off, 3):
                             cc = ci + offsets[o]
-                            for s in range(cell_start[cc], cell_start[cc + 3]):
-                                # branch-free: ~1/3 of the candidates are outside
-                                r2 = dist2(DIM, xi0, xi1, xi2, xs, s)
-                                inside = r2 <= H2
-                                w = kernel_f_q2(KERNEL, DIM, r2 * inv_h2)
-                                s_w += w if inside else 0.0
-                                nbr[i, min(cnt, cap - 1)] = s
-                                cnt += inside & (s != s_self)
+                            lo = cell_start[cc]
+                            hi = cell_start[cc + 3]
+                            if o == O_MID:
+                                s_w, cnt = sum_w_grains(
+                                    KERNEL, DIM, xi0, xi1, xi2, xs, lo, s_self, H2, inv_h2, row, cnt, s_w
+                                )
+                                lo = s_self + 1
+                            s_w, cnt = sum_w_grains(
+                                KERNEL, DIM, xi0, xi1, xi2, xs, lo, hi, H2, inv_h2, row, cnt, s_w
+                            )
                         # boundary particles (ghosts, bottom row): rows of their own
                         # cell list, empty away from the walls and the bottom
                         if BOUNDARY:
                             for o in range(0, n_off, 3):
                                 cc = ci + offsets[o]
-                                for sb in range(bcell_start[cc], bcell_start[cc + 3]):
-                                    j = border[sb]
-                                    r2 = dist2(DIM, xi0, xi1, xi2, bx, j)
-                                    inside = r2 <= H2
-                                    w = kernel_f_q2(KERNEL, DIM, r2 * inv_h2)
-                                    s_w += w if inside else 0.0
-                                    nbr[i, min(cnt, cap - 1)] = -1 - j
-                                    cnt += inside
+                                s_w, cnt = sum_w_boundary(
+                                    KERNEL, DIM, xi0, xi1, xi2, bx, border, bcell_start[cc],
+                                    bcell_start[cc + 3], H2, inv_h2, row, cnt, s_w,
+                                )  # fmt: skip
                         nbr_n[i] = cnt
-                        most = max(most, cnt)
                         if not frozen:
                             rho[i] = m * s_w * inv_hd
                             p[i] = pressure(rho[i], rho0, c2, gamma)
@@ -708,6 +720,38 @@ def dist2(dim, xi0, xi1, xi2, xj, j):
         dx = xi2 - xj[j, 2]
         r2 += dx * dx
     return r2
+
+
+@njit(cache=True)
+def sum_w_grains(kind, dim, xi0, xi1, xi2, xs, lo, hi, H2, inv_h2, row, cnt, s_w):
+    """Density pass over the cell-ordered grains lo..hi-1: s_w + sum sigma_D f(q),
+    and each one within the support appended to ``row`` (which has room for all).
+
+    Branch-free: about a third of the candidates are outside the support, at random.
+    Returns (s_w, cnt).
+    """
+    for s in range(lo, hi):
+        r2 = dist2(dim, xi0, xi1, xi2, xs, s)
+        inside = r2 <= H2
+        w = kernel_f_q2(kind, dim, r2 * inv_h2)
+        s_w += w if inside else 0.0
+        row[cnt] = s
+        cnt += inside
+    return s_w, cnt
+
+
+@njit(cache=True)
+def sum_w_boundary(kind, dim, xi0, xi1, xi2, bx, border, lo, hi, H2, inv_h2, row, cnt, s_w):
+    """:func:`sum_w_grains` over boundary particles border[lo:hi], appended as -1 - j."""
+    for sb in range(lo, hi):
+        j = border[sb]
+        r2 = dist2(dim, xi0, xi1, xi2, bx, j)
+        inside = r2 <= H2
+        w = kernel_f_q2(kind, dim, r2 * inv_h2)
+        s_w += w if inside else 0.0
+        row[cnt] = -1 - j
+        cnt += inside
+    return s_w, cnt
 
 
 @njit(cache=True)
