@@ -176,6 +176,7 @@ def make_stepper(spec: StepperSpec):
 
         while True:
             dt = 0.0
+            drifted = False
             if initialised:
                 if steps_done >= max_steps or t >= t_end:
                     break
@@ -237,6 +238,9 @@ def make_stepper(spec: StepperSpec):
                     flag[i] = code
                     if code != OK:
                         n_bad += 1
+                    # the grain's cell at its new position (for the binning below)
+                    cell_of[i] = cell_index(x[i], origin, inv_cell, shape, strides)
+                drifted = True
                 acc[ACC_DISSIPATION] += w_diss
                 acc[ACC_BOUNDARY] += w_bnd
                 t = t_new
@@ -261,9 +265,11 @@ def make_stepper(spec: StepperSpec):
                     return bad_code
 
             # ================= force evaluation at the new positions =================
-            # ---- bin the grains: cell indices in parallel, then the serial sort ------
-            for i in prange(n):
-                cell_of[i] = cell_index(x[i], origin, inv_cell, shape, strides)
+            # ---- bin the grains: cell indices (done in the drift pass after a drift),
+            # then the serial counting sort ---------------------------------------------
+            if not drifted:
+                for i in prange(n):
+                    cell_of[i] = cell_index(x[i], origin, inv_cell, shape, strides)
             sort_into_cells(cell_of, n, cell_start, order)
             # ---- every REORDER steps, permute the grains into cell order -------------
             if step % REORDER == 0:
@@ -300,7 +306,10 @@ def make_stepper(spec: StepperSpec):
                     cell_of[s] = tmp_id[s]
                     order[s] = s
             # ---- the grains' positions (and velocities) in cell order -----------
-            # neighbour loops then read contiguous memory; sums keep their order
+            # The neighbour loops then read contiguous memory. The same pass marks
+            # which walls each grain is within H of (a bit per wall, into the tmp_id
+            # scratch), for the ghosts below.
+            n_w = walls.shape[0] if WALLS else 0
             for s in prange(n):
                 j = order[s]
                 pos_of[j] = s
@@ -309,21 +318,18 @@ def make_stepper(spec: StepperSpec):
                 if DISS:
                     for k in range(DIM):
                         vs[s, k] = v[j, k]
-            # ---- mirror ghosts of grains within H of an active wall ---------------
-            # Which walls each grain is near (a bit per wall) is found in parallel,
-            # into the tmp_id scratch; the ghosts are then appended serially, in
-            # (grain, wall) order, reading one word per grain.
-            n_b = n_fixed
-            if WALLS:
-                n_w = walls.shape[0]
-                for i in prange(n):
+                if WALLS:
                     bits = 0
                     for w in range(n_w):
                         if walls[w, W_ACTIVE] != 0.0:
                             ax = int(walls[w, W_AXIS])
-                            if abs(x[i, ax] - walls[w, W_POS]) <= H and x[i, VERT] >= walls[w, W_YLOW]:
+                            if abs(x[j, ax] - walls[w, W_POS]) <= H and x[j, VERT] >= walls[w, W_YLOW]:
                                 bits |= 1 << w
-                    tmp_id[i] = bits
+                    tmp_id[j] = bits
+            # ---- mirror ghosts of grains within H of an active wall ---------------
+            # appended serially, in (grain, wall) order, reading one word per grain
+            n_b = n_fixed
+            if WALLS:
                 for i in range(n):
                     if tmp_id[i] == 0:
                         continue
@@ -379,9 +385,9 @@ def make_stepper(spec: StepperSpec):
                         most = max(most, n_cand)
                         if n_cand > cap:
                             continue  # the pass is run again with room for it
-                        xi0 = x[i, 0]
-                        xi1 = x[i, 1] if DIM > 1 else 0.0
-                        xi2 = x[i, 2] if DIM > 2 else 0.0
+                        xi0 = xs[si, 0]  # = x[i], read in order
+                        xi1 = xs[si, 1] if DIM > 1 else 0.0
+                        xi2 = xs[si, 2] if DIM > 2 else 0.0
                         row = nbr[i]
                         s_w = W0  # the grain itself (r = 0)
                         cnt = 0
@@ -421,8 +427,14 @@ def make_stepper(spec: StepperSpec):
                     status[4] = nbr.shape[1]
                 # ---- bottom particles: pressure extrapolated from the grains above --
                 if BOTTOM_ON:
+                    # only the grains of the horizontal slab of cells that holds the
+                    # fit window: one contiguous range of cells (the vertical axis has
+                    # the largest stride)
+                    y_b = params[P_BOTTOM_Y]
+                    c_lo = vertical_cell(y_b, origin, inv_cell, shape, VERT) * strides[VERT]
+                    c_hi = (vertical_cell(y_b + params[P_BOTTOM_WINDOW], origin, inv_cell, shape, VERT) + 1) * strides[VERT]
                     extrapolate_bottom_pressure(
-                        x, p, n, b_origin, b_count, d, params[P_BOTTOM_Y],
+                        x, p, order, cell_start[c_lo], cell_start[c_hi], b_origin, b_count, d, y_b,
                         params[P_BOTTOM_WINDOW], bin_acc, bp, n_fixed,
                     )  # fmt: skip
                     for k in range(n_fixed):
@@ -637,7 +649,7 @@ def make_stepper(spec: StepperSpec):
 
 
 @njit(cache=True)
-def extrapolate_bottom_pressure(x, p, n, b_origin, b_count, d, y_b, window, bin_acc, bp, n_fixed):
+def extrapolate_bottom_pressure(x, p, order, s_lo, s_hi, b_origin, b_count, d, y_b, window, bin_acc, bp, n_fixed):
     """Pressure of the fixed bottom particles: a linear fit p(y) over the grains above.
 
     For each bottom particle, the grains within 0.75 d of it along every horizontal axis
@@ -645,13 +657,16 @@ def extrapolate_bottom_pressure(x, p, n, b_origin, b_count, d, y_b, window, bin_
     squares line p = a + b (y - y_b); the bottom particle takes a (the line at its own
     height), cut at 0. With grains at one height only it takes their mean; with none, 0.
     Bottom particles lie on a regular lattice of spacing d starting at ``b_origin``.
+    The grains looked at are order[s_lo:s_hi] (a range of the cell list that holds
+    every grain of the window).
     """
     dim = x.shape[1]
     vert = dim - 1
     for b in range(n_fixed):
         for q in range(5):
             bin_acc[b, q] = 0.0
-    for i in range(n):
+    for s in range(s_lo, s_hi):
+        i = order[s]
         yi = x[i, vert] - y_b
         if yi <= 0.0 or yi > window:
             continue
@@ -694,6 +709,13 @@ def extrapolate_bottom_pressure(x, p, n, b_origin, b_count, d, y_b, window, bin_
         else:
             val = sp / nn
         bp[b] = val if val > 0.0 else 0.0
+
+
+@njit(cache=True)
+def vertical_cell(y, origin, inv_cell, shape, vert):
+    """Cell coordinate along the vertical axis of height ``y``, clamped as in cell_index."""
+    c = int(math.floor((y - origin[vert]) * inv_cell))
+    return min(max(c, 1), shape[vert] - 2)
 
 
 @njit(cache=True)
