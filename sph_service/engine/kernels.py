@@ -109,6 +109,26 @@ def kernel_f(kind, dim, q):
 
 
 @njit(cache=True)
+def kernel_f_q2(kind, dim, q2):
+    """sigma_D * f(q) from q^2 = (r/h)^2: the same function as :func:`kernel_f`.
+
+    The composite kernel (14) and poly6 are polynomials in q^2, so the density pass
+    needs no square root for them (results differ from ``kernel_f(sqrt(q2))`` by
+    round-off only); the other kernels take the root here.
+    """
+    # max(1 - q^2, 0) zeroes both beyond the support without a branch (a branch on
+    # q^2 >= 1 is mispredicted for a third of the candidates of a cell walk)
+    if kind == COMPOSITE:
+        s = max(1.0 - q2, 0.0)
+        return s * s * (1.0 - composite_a(dim) * q2)
+    if kind == MULLER:
+        sg = 35.0 / 32.0 if dim == 1 else (4.0 / math.pi if dim == 2 else 315.0 / (64.0 * math.pi))
+        s = max(1.0 - q2, 0.0)
+        return sg * s * s * s
+    return kernel_f(kind, dim, math.sqrt(q2))
+
+
+@njit(cache=True)
 def kernel_df(kind, deriv, dim, q, d_over_h):
     """sigma_D * f'(q): dW/dr = kernel_df(q) / h^(D+1). Zero outside the support.
 
