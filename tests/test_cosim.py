@@ -398,11 +398,14 @@ def test_fmu_divergence_is_a_discard_with_the_reason_logged(fmu):
     m.close()
 
     # fmpy's own loop stops at the last good point and the process lives on
-    signal = np.array([(0.0, -9.81), (0.02, -5000.0)], dtype=[("time", np.float64), ("gravity_y", np.float64)])
+    # a step in the input at t = 0.02 s (a repeated time is a discontinuity for fmpy)
+    signal = np.array([(0.0, -9.81), (0.02, -9.81), (0.02, -5000.0), (0.1, -5000.0)],
+                      dtype=[("time", np.float64), ("gravity_y", np.float64)])
     log = []
     result = simulate_fmu(str(fmu), stop_time=0.1, output_interval=0.01, input=signal, debug_logging=True,
                           start_values={"settling_time": 0.0}, logger=lambda *a: log.append(a))  # fmt: skip
-    assert result["time"][-1] == pytest.approx(0.02)
+    # the divergence (within ~6 ms of the step) ends the run at the last good point
+    assert 0.02 - 1e-9 <= result["time"][-1] <= 0.03 + 1e-9
     assert any(a[2] == 3 and b"grain left the domain" in a[4] for a in log)
 
 
