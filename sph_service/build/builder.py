@@ -41,6 +41,7 @@ def spec_for(scene) -> st.StepperSpec:
         bottom="bottom_particles" in pipe,
         gate="gate" in pipe,
         relaxation="relaxation" in pipe,
+        friction="friction" in pipe,
         reorder_interval=scene.integrator.reorder_interval,
     )
 
@@ -86,6 +87,10 @@ def build_simulation(scene) -> Simulation:
         params[st.P_EPS] = scene.dissipation.eps
     else:
         params[st.P_EPS] = 0.01
+    if spec.friction:
+        params[st.P_FRICTION] = scene.friction.mu
+        params[st.P_WALL_FRICTION] = scene.friction.mu_wall
+        params[st.P_SLIP_SPEED] = scene.friction.slip_speed
     gravity = np.zeros(dim)
     if scene.gravity is not None:
         gravity = np.asarray(scene.gravity.g, dtype=np.float64)
@@ -151,6 +156,12 @@ def describe_pipeline(scene) -> str:
             lines.append(f"  pressure     density summation (10), EOS (5): c_s = {m.sound_speed} m/s, gamma = {m.gamma}")
         elif name == "dissipation":
             lines.append(f"  dissipation  Monaghan: mu = {scene.dissipation.mu}, eps = {scene.dissipation.eps}")
+        elif name == "friction":
+            fr = scene.friction
+            lines.append(
+                f"  friction     regularised Coulomb: mu_f = {fr.mu:.4g}, wall {fr.mu_wall:.4g}, "
+                f"u_slip = {fr.slip_speed} m/s"
+            )
         elif name == "gravity":
             lines.append(f"  gravity      g = {scene.gravity.g} m/s^2")
         elif name == "mirror_walls":

@@ -36,6 +36,14 @@ EFFECTS: dict[str, Effect] = {
             fields=("a_diss",),
             reference="MODEL.md, artificial dissipation",
         ),
+        Effect(
+            "friction",
+            "regularised Coulomb friction between grains, and with walls and the bottom row",
+            needs=("pressure",),
+            fields=("a_fric",),
+            reference="Cundall & Strack 1979 (Coulomb limit mu_f F_n), regularised below a slip speed; "
+            "docs/friction.md",
+        ),
         Effect("gravity", "uniform body force g", reference="MODEL.md eq. (11)"),
         Effect(
             "mirror_walls",
@@ -66,7 +74,7 @@ EFFECTS: dict[str, Effect] = {
 }
 
 #: the order in which the engine applies effects within a step
-ORDER = ("mirror_walls", "bottom_particles", "pressure", "dissipation", "gravity", "relaxation", "gate")
+ORDER = ("mirror_walls", "bottom_particles", "pressure", "dissipation", "friction", "gravity", "relaxation", "gate")
 
 
 class PipelineError(ValueError):

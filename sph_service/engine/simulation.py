@@ -76,9 +76,9 @@ class Simulation:
         self.x = np.ascontiguousarray(x, dtype=f)
         self.v = np.ascontiguousarray(v, dtype=f)
         self.a = np.zeros((n, dim), dtype=f)
-        need_diss = spec.dissipation or spec.friction
         need_bnd = spec.walls or spec.bottom
-        self.a_diss = np.zeros((n if need_diss else 0, dim), dtype=f)
+        self.a_diss = np.zeros((n if spec.dissipation else 0, dim), dtype=f)
+        self.a_fric = np.zeros((n if spec.friction else 0, dim), dtype=f)  # friction's share of a
         self.a_bnd = np.zeros((n if need_bnd else 0, dim), dtype=f)
         self.rho = np.full(n if spec.pressure else 0, params[st.P_RHO0], dtype=f)
         self.p = np.zeros(n if spec.pressure else 0, dtype=f)
@@ -114,7 +114,7 @@ class Simulation:
         self.bin_acc = np.zeros((max(n_fixed, 1), 5), dtype=np.float64)
         # the grains' x (and u, rho, 1/rho, p) in cell order, for the neighbour loops
         self._xs = np.zeros((n, dim), dtype=f)
-        self._vs = np.zeros((n if spec.dissipation else 0, dim), dtype=f)
+        self._vs = np.zeros((n if spec.dissipation or spec.friction else 0, dim), dtype=f)
         self._rs = np.zeros(n if spec.pressure else 0, dtype=f)
         self._irs = np.zeros(n if spec.pressure else 0, dtype=f)  # 1 / rho, for the force pass
         self._ps = np.zeros(n if spec.pressure else 0, dtype=f)
@@ -155,7 +155,7 @@ class Simulation:
     def _call_compiled(self, t_end: float, max_steps: int) -> int:
         g = self.grid
         code = self._advance(
-            self.x, self.v, self.a, self.a_diss, self.a_bnd, self.rho, self.p, self.ids,
+            self.x, self.v, self.a, self.a_diss, self.a_fric, self.a_bnd, self.rho, self.p, self.ids,
             self.bx, self.bv, self.brho, self.bp, self.bsrc, self.bwall, self.n_fixed,
             self.b_origin, self.b_count,
             self.walls, self.params, self.dom_lo, self.dom_hi,
@@ -314,7 +314,7 @@ class Simulation:
         )  # fmt: skip
 
     # ------------------------------------------------------------------ state
-    _STATE_ARRAYS = ("x", "v", "a", "a_diss", "a_bnd", "rho", "p", "ids", "walls", "params", "clock", "acc")
+    _STATE_ARRAYS = ("x", "v", "a", "a_diss", "a_fric", "a_bnd", "rho", "p", "ids", "walls", "params", "clock", "acc")
 
     def save(self, path) -> None:
         """Write the whole engine state to ``path`` (.npz). Restoring it into a
@@ -333,6 +333,8 @@ class Simulation:
                 raise ValueError(f"state file version {int(z['version'])}, expected {STATE_VERSION}")
             for k in self._STATE_ARRAYS:
                 cur = getattr(self, k)
+                if k not in z.files and cur.size == 0:
+                    continue  # a state written before the field existed, for a scene without it
                 new = z[k]
                 if new.shape != cur.shape or new.dtype != cur.dtype:
                     raise ValueError(f"state file: {k} has shape {new.shape} {new.dtype}, scene needs {cur.shape} {cur.dtype}")

@@ -15,8 +15,26 @@ Per step (MODEL.md "Time integration"), with dt = C_u d / (c_s + max|u|):
     rho_i = sum_j m W_ij        (10), ghosts and bottom particles included
     P_i = EOS(rho_i)            (5); bottom P extrapolated from the grains above
     a_i = -sum_j m [(P_i+P_j)/(rho_i rho_j) + Pi_ij] grad_i W_ij + g    (11)
+    a_i += friction_i           (effect "friction": regularised Coulomb, see below)
     u <- u + a dt/2             (kick)
     u <- u exp(-dt/tau)         (relaxation, only while it is on)
+
+Friction (effect ``friction``, docs/friction.md) is regularised Coulomb friction as
+in DEM contact laws (Cundall & Strack 1979, without the tangential spring; the
+regularisation as in e.g. Luding 2008, "Cohesive, frictional powders", Granular
+Matter 10): for every pair inside the support, with e_ij the pair direction,
+F_n = m |a_n,ij| the magnitude of the pair's pressure force (11) and
+u_t = (u_i - u_j) - ((u_i - u_j).e_ij) e_ij the relative tangential velocity,
+
+    a_f,ij = -mu_f |a_n,ij| u_t / max(|u_t|, u_reg),
+    u_reg  = max(u_slip, FRICTION_STIFF_GUARD mu_f |a_n,ij| C_u d / c_s)
+
+(a_f,ji = -a_f,ij: momentum is conserved; the pair power m a_f,ij.(u_i - u_j) =
+-mu_f m |a_n| |u_t|^2 / max(...) <= 0). Below u_reg the law is a linear drag; the
+second term of u_reg keeps that drag rate below what the explicit kick can
+integrate stably. Pairs with boundary particles (mirror ghosts, bottom row) use
+the wall coefficient and the wall's own (rigid) velocity instead of the ghost's
+mirrored one, whose tangential part equals the grain's.
 
 Interaction loops are gather-only (particle i writes only its own entries), so the
 ``prange`` loops need no atomics; every pass has a plain reference in
@@ -62,6 +80,11 @@ P_WALL_FRICTION = 23  # grain-wall friction coefficient [-]
 P_SLIP_SPEED = 24  # friction regularisation speed [m/s]
 P_FROZEN_DENSITY = 25  # 1: keep rho and p as given (tests, calibration); 0: density summation
 N_PARAMS = 26
+
+#: friction's drag rate below the slip speed is kept under 1/(this x C_u d / c_s)
+#: per pair: with ~6 contacts a grain's relative velocities then relax at <= ~2/dt
+#: (the kick's stability limit is 2/dt)
+FRICTION_STIFF_GUARD = 6.0
 
 # --- walls[] columns -----------------------------------------------------------------
 W_AXIS, W_POS, W_VEL, W_YLOW, W_ACTIVE = 0, 1, 2, 3, 4
@@ -122,6 +145,7 @@ def make_stepper(spec: StepperSpec):
     GATE = spec.gate
     RELAX = spec.relaxation
     FRICTION = spec.friction
+    VEL = spec.dissipation or spec.friction  # the force pass reads velocities
     REORDER = spec.reorder_interval
     # the middle one of the 3^(D-1) rows of 3 cells (Grid.offsets is sorted): the
     # grain's own row
@@ -130,7 +154,7 @@ def make_stepper(spec: StepperSpec):
 
     @njit(cache=True, parallel=True, fastmath=False)
     def advance(
-        x, v, a, a_diss, a_bnd, rho, p, ids,
+        x, v, a, a_diss, a_fric, a_bnd, rho, p, ids,
         bx, bv, brho, bp, bsrc, bwall, n_fixed,
         b_origin, b_count,
         walls, params, dom_lo, dom_hi,
@@ -163,6 +187,11 @@ def make_stepper(spec: StepperSpec):
         gate = int(params[P_GATE_INDEX])
         tiny2 = (1e-12 * h) ** 2
         n_off = offsets.shape[0]
+        if FRICTION:
+            mu_f = params[P_FRICTION]
+            mu_w = params[P_WALL_FRICTION]
+            u_slip = params[P_SLIP_SPEED]
+            guard_dt = FRICTION_STIFF_GUARD * cu * d / c  # the largest CFL step, times the guard
 
         t = clock[0]
         step = int(clock[1])
@@ -202,13 +231,16 @@ def make_stepper(spec: StepperSpec):
                 # ---- first kick (with the work of each force family), then drift with
                 # crossing and domain checks (a code per grain), in one pass ---------
                 w_diss = 0.0
+                w_fric = 0.0
                 w_bnd = 0.0
                 n_bad = 0
                 for i in prange(n):
                     for k in range(DIM):
                         vavg = v[i, k] + 0.25 * a[i, k] * dt
-                        if DISS or FRICTION:
+                        if DISS:
                             w_diss += m * a_diss[i, k] * vavg * 0.5 * dt
+                        if FRICTION:
+                            w_fric += m * a_fric[i, k] * vavg * 0.5 * dt
                         if BOUNDARY and PRESSURE:
                             w_bnd += m * a_bnd[i, k] * vavg * 0.5 * dt
                         v[i, k] += 0.5 * dt * a[i, k]
@@ -242,6 +274,7 @@ def make_stepper(spec: StepperSpec):
                     cell_of[i] = cell_index(x[i], origin, inv_cell, shape, strides)
                 drifted = True
                 acc[ACC_DISSIPATION] += w_diss
+                acc[ACC_FRICTION] += w_fric
                 acc[ACC_BOUNDARY] += w_bnd
                 t = t_new
                 if n_bad > 0:
@@ -315,7 +348,7 @@ def make_stepper(spec: StepperSpec):
                 pos_of[j] = s
                 for k in range(DIM):
                     xs[s, k] = x[j, k]
-                if DISS:
+                if VEL:
                     for k in range(DIM):
                         vs[s, k] = v[j, k]
                 if WALLS:
@@ -459,6 +492,9 @@ def make_stepper(spec: StepperSpec):
                 bi0 = 0.0
                 bi1 = 0.0
                 bi2 = 0.0
+                fi0 = 0.0  # friction (effect "friction")
+                fi1 = 0.0
+                fi2 = 0.0
                 if PRESSURE:
                     xi0 = x[i, 0]
                     xi1 = x[i, 1] if DIM > 1 else 0.0
@@ -466,7 +502,7 @@ def make_stepper(spec: StepperSpec):
                     vi0 = 0.0
                     vi1 = 0.0
                     vi2 = 0.0
-                    if DISS:
+                    if VEL:
                         vi0 = v[i, 0]
                         vi1 = v[i, 1] if DIM > 1 else 0.0
                         vi2 = v[i, 2] if DIM > 2 else 0.0
@@ -488,7 +524,7 @@ def make_stepper(spec: StepperSpec):
                             rhoj = rs[s]
                             inv_rhoj = irs[s]
                             pj = ps[s]
-                            if DISS:
+                            if VEL:
                                 vj0 = vs[s, 0]
                                 vj1 = vs[s, 1] if DIM > 1 else 0.0
                                 vj2 = vs[s, 2] if DIM > 2 else 0.0
@@ -553,11 +589,32 @@ def make_stepper(spec: StepperSpec):
                             di0 += gd * e0
                             di1 += gd * e1
                             di2 += gd * e2
-                a[i, 0] = ai0 + bi0 + di0
+                        # ---- friction (effect "friction"; module docstring) -------------
+                        if FRICTION:
+                            if grain:
+                                mu_p = mu_f
+                                uj0, uj1, uj2 = vj0, vj1, vj2
+                            else:
+                                mu_p = mu_w
+                                uj0, uj1, uj2 = boundary_rigid_velocity(bsrc[-1 - s], bwall[-1 - s], walls)
+                            fx0, fx1, fx2 = friction_pair(
+                                mu_p, abs(gf), vi0 - uj0, vi1 - uj1, vi2 - uj2, e0, e1, e2, u_slip, guard_dt
+                            )
+                            fi0 += fx0
+                            fi1 += fx1
+                            fi2 += fx2
+                        # ---- end friction ------------------------------------------------
+                a[i, 0] = ai0 + bi0 + di0 + fi0
                 if DIM > 1:
-                    a[i, 1] = ai1 + bi1 + di1
+                    a[i, 1] = ai1 + bi1 + di1 + fi1
                 if DIM > 2:
-                    a[i, 2] = ai2 + bi2 + di2
+                    a[i, 2] = ai2 + bi2 + di2 + fi2
+                if FRICTION:
+                    a_fric[i, 0] = fi0
+                    if DIM > 1:
+                        a_fric[i, 1] = fi1
+                    if DIM > 2:
+                        a_fric[i, 2] = fi2
                 if DISS:
                     a_diss[i, 0] = di0
                     if DIM > 1:
@@ -614,6 +671,7 @@ def make_stepper(spec: StepperSpec):
                     relax_on = True
                     fac = math.exp(-params[P_RELAX_RATE] * dt)
             w_diss = 0.0
+            w_fric = 0.0
             w_bnd = 0.0
             removed = 0.0
             vmax2 = 0.0
@@ -621,8 +679,10 @@ def make_stepper(spec: StepperSpec):
                 s2 = 0.0
                 for k in range(DIM):
                     vavg = v[i, k] + 0.25 * a[i, k] * dt
-                    if DISS or FRICTION:
+                    if DISS:
                         w_diss += m * a_diss[i, k] * vavg * 0.5 * dt
+                    if FRICTION:
+                        w_fric += m * a_fric[i, k] * vavg * 0.5 * dt
                     if BOUNDARY and PRESSURE:
                         w_bnd += m * a_bnd[i, k] * vavg * 0.5 * dt
                     v[i, k] += 0.5 * dt * a[i, k]
@@ -633,6 +693,7 @@ def make_stepper(spec: StepperSpec):
                     s2 += v[i, k] * v[i, k]
                 vmax2 = max(vmax2, s2)
             acc[ACC_DISSIPATION] += w_diss
+            acc[ACC_FRICTION] += w_fric
             acc[ACC_BOUNDARY] += w_bnd
             if RELAX:
                 if relax_on:
@@ -774,6 +835,37 @@ def sum_w_boundary(kind, dim, xi0, xi1, xi2, bx, border, lo, hi, H2, inv_h2, row
         row[cnt] = -1 - j
         cnt += inside
     return s_w, cnt
+
+
+@njit(cache=True, inline="always")
+def friction_pair(mu_p, a_n, u0, u1, u2, e0, e1, e2, u_slip, guard_dt):
+    """Regularised Coulomb friction on grain i of a pair (module docstring) [m/s^2].
+
+    ``a_n`` = |pressure acceleration of the pair| [m/s^2], (u0, u1, u2) = u_i - u_j
+    [m/s], (e0, e1, e2) the unit pair direction, ``u_slip`` [m/s], ``guard_dt`` [s].
+    """
+    un = u0 * e0 + u1 * e1 + u2 * e2
+    t0 = u0 - un * e0
+    t1 = u1 - un * e1
+    t2 = u2 - un * e2
+    ut = math.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
+    lim = mu_p * a_n
+    reg = max(ut, u_slip, lim * guard_dt)
+    if reg <= 0.0:
+        return 0.0, 0.0, 0.0
+    cf = -lim / reg
+    return cf * t0, cf * t1, cf * t2
+
+
+@njit(cache=True, inline="always")
+def boundary_rigid_velocity(src, w, walls):
+    """Velocity [m/s] of the wall a boundary particle stands for: 0 for the bottom row,
+    the wall's normal velocity for a mirror ghost of wall ``w``."""
+    if src == BOTTOM:
+        return 0.0, 0.0, 0.0
+    ax = int(walls[w, W_AXIS])
+    vw = walls[w, W_VEL]
+    return (vw if ax == 0 else 0.0), (vw if ax == 1 else 0.0), (vw if ax == 2 else 0.0)
 
 
 @njit(cache=True)

@@ -71,6 +71,35 @@ class Dissipation(_Strict):
     eps: float = Field(0.01, gt=0.0, le=10.0, description="regulariser epsilon [-]")
 
 
+class Friction(_Strict):
+    """Regularised Coulomb friction (docs/friction.md). Give ``coefficient`` or ``angle_deg``."""
+
+    coefficient: float | None = Field(None, ge=0.0, le=10.0, description="grain-grain friction coefficient mu_f [-]")
+    angle_deg: float | None = Field(
+        None, ge=0.0, lt=90.0, description="grain-grain friction angle [deg] (mu_f = tan of it)"
+    )
+    wall_coefficient: float | None = Field(
+        None, ge=0.0, le=10.0, description="grain-wall and grain-bottom-row coefficient [-] (default: mu_f)"
+    )
+    slip_speed: float = Field(
+        1e-3, gt=0.0, le=10.0, description="regularisation speed u_slip [m/s]: linear drag below it"
+    )
+
+    @model_validator(mode="after")
+    def _one_of(self):
+        if (self.coefficient is None) == (self.angle_deg is None):
+            raise ValueError("friction: give exactly one of 'coefficient' and 'angle_deg'")
+        return self
+
+    @property
+    def mu(self) -> float:
+        return self.coefficient if self.coefficient is not None else math.tan(math.radians(self.angle_deg))
+
+    @property
+    def mu_wall(self) -> float:
+        return self.mu if self.wall_coefficient is None else self.wall_coefficient
+
+
 class MirrorWalls(_Strict):
     right: bool = Field(True, description="a wall at the far end of the channel")
     left: bool = Field(True, description="a wall at x = 0")
@@ -124,6 +153,7 @@ class Scene(_Strict):
     limits: Limits = Limits()
     gravity: Gravity | None = None
     dissipation: Dissipation | None = None
+    friction: Friction | None = None
     mirror_walls: MirrorWalls | None = None
     bottom_particles: BottomParticles | None = None
     gate: Gate | None = None
@@ -135,11 +165,13 @@ class Scene(_Strict):
             pipeline = resolve_pipeline(self.effects)
         except PipelineError as exc:
             raise ValueError(str(exc)) from None
-        for name in ("gravity", "dissipation", "mirror_walls", "bottom_particles", "gate", "relaxation"):
+        for name in ("gravity", "dissipation", "friction", "mirror_walls", "bottom_particles", "gate", "relaxation"):
             if getattr(self, name) is not None and name not in pipeline:
                 raise ValueError(f"{name}: parameters given for effect {name!r}, which 'effects' does not name")
         if "gravity" in pipeline and self.gravity is None:
             raise ValueError("gravity: effect 'gravity' is named but its table [gravity] with g is missing")
+        if "friction" in pipeline and self.friction is None:
+            raise ValueError("friction: effect 'friction' is named but its table [friction] with coefficient is missing")
         if "gate" in pipeline and self.gate is None:
             raise ValueError("gate: effect 'gate' is named but its table [gate] with open_time is missing")
         if self.gravity is not None:
