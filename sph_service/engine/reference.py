@@ -2,7 +2,7 @@
 
 Everything here is O(N^2) numpy/Python written for clarity, straight from MODEL.md:
 density summation (10), EOS (5), bottom-pressure extrapolation, mirror ghosts, the
-pressure and dissipation accelerations (11), and one kick-drift-kick step. The
+pressure and dissipation accelerations (11), friction, and one kick-drift-kick step. The
 compiled stepper must agree with it to round-off.
 """
 
@@ -126,7 +126,10 @@ def forces_reference(sim, x=None, v=None, rho=None, p=None):
     tiny2 = (1e-12 * h) ** 2
     dom_mid = 0.5 * (sim.dom_lo + sim.dom_hi)
 
-    def pair(i, xj, vj, rhoj, pj, direction_if_coincident):
+    mu_f, mu_w = prm[st.P_FRICTION], prm[st.P_WALL_FRICTION]
+    guard_dt = st.FRICTION_STIFF_GUARD * prm[st.P_CU] * d / c
+
+    def pair(i, xj, vj, rhoj, pj, direction_if_coincident, mu_p=0.0, v_rigid=None):
         e = x[i] - xj
         r2 = (e * e).sum()
         if r2 > H2:
@@ -144,7 +147,15 @@ def forces_reference(sim, x=None, v=None, rho=None, p=None):
             vdx = ((v[i] - vj) * e).sum() * r
             if vdx < 0:
                 fd = -mu * h * c * vdx / (0.5 * (rho[i] + rhoj) * (r2 + eps * h * h))
-        return -m * dwdr * (f + fd) * e
+        out = -m * dwdr * (f + fd) * e
+        if spec.friction:
+            # regularised Coulomb friction (stepper.py docstring), bounded by mu_p |a_n|
+            a_n = abs(m * dwdr * f)
+            u = v[i] - (vj if v_rigid is None else v_rigid)
+            ut = u - (u @ e) * e
+            reg = max(np.linalg.norm(ut), prm[st.P_SLIP_SPEED], mu_p * a_n * guard_dt)
+            out = out - mu_p * a_n * ut / reg
+        return out
 
     if spec.pressure:
         for i in range(n):
@@ -153,16 +164,18 @@ def forces_reference(sim, x=None, v=None, rho=None, p=None):
                     continue
                 e0 = np.zeros(dim)
                 e0[0] = 1.0 if sim.ids[i] > sim.ids[j] else -1.0
-                a[i] += pair(i, x[j], v[j], rho[j], p[j], e0)
+                a[i] += pair(i, x[j], v[j], rho[j], p[j], e0, mu_f)
             for k in range(bpos.shape[0]):
                 e0 = np.zeros(dim)
+                v_rigid = np.zeros(dim)  # the wall's velocity (friction): 0 for the bottom row
                 if k < nb:
                     e0[dim - 1] = 1.0
                 else:
                     w = ghosts[k - nb][3]
                     ax = int(sim.walls[w, st.W_AXIS])
                     e0[ax] = 1.0 if dom_mid[ax] > sim.walls[w, st.W_POS] else -1.0
-                a[i] += pair(i, bpos[k], bvel[k], brho[k], bp[k], e0)
+                    v_rigid[ax] = sim.walls[w, st.W_VEL]
+                a[i] += pair(i, bpos[k], bvel[k], brho[k], bp[k], e0, mu_w, v_rigid)
     if spec.gravity:
         a += prm[st.P_G0 : st.P_G0 + dim]
     return rho, p, a
