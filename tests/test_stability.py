@@ -142,3 +142,17 @@ def test_built_to_diverge_stops_with_clear_error():
     sim.params[st.P_CU] = 2.0  # C_u = 2, beyond what a scene may ask
     with pytest.raises(DivergenceError, match=r"diverged at step \d+, t = .* grain \d+"):
         sim.advance_to(2.0)
+
+
+@pytest.mark.parametrize("deriv", DERIVS)
+def test_friction_collapse_stable_and_only_removes_energy(deriv):
+    """The paper's column with friction (issue 8), gate removed after 0.1 s: bounded,
+    and the work booked for friction never increases, frame by frame."""
+    sim = sim_of("paper_collapse_friction", kernel__derivative=deriv, geometry__jitter=0.05, gate__open_time=0.1)
+    booked = [0.0]
+    for k in range(1, 16):
+        sim.advance_to(0.02 * k)
+        booked.append(sim.energy()["work_friction"])
+    check_sane(sim)
+    assert booked[-1] < 0.0
+    assert np.all(np.diff(booked) <= 0.0)
