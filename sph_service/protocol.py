@@ -26,8 +26,10 @@ PROTOCOL_VERSION = 1
 DEFAULT_PREFIX = "sph"
 DEFAULT_PORT = 7447
 DEFAULT_ENDPOINT = f"tcp/127.0.0.1:{DEFAULT_PORT}"
-#: request bodies larger than this are refused [bytes]
+#: request bodies larger than this are refused [bytes] (the service's default; configurable)
 MAX_REQUEST_BYTES = 256 * 1024
+#: JSON nested deeper than this (objects and arrays) is refused
+MAX_JSON_DEPTH = 32
 
 RUN_STATES = ("queued", "running", "done", "failed", "cancelled", "interrupted")
 FINAL_STATES = frozenset({"done", "failed", "cancelled", "interrupted"})
@@ -45,6 +47,7 @@ QUEUE_FULL = "queue_full"
 SHUTTING_DOWN = "shutting_down"
 WILDCARD = "wildcard_refused"
 UNAVAILABLE = "unavailable"
+STORAGE = "storage_unavailable"
 INTERNAL = "internal"
 
 
@@ -136,26 +139,64 @@ def encode_body(body: dict) -> bytes:
     return json.dumps({"protocol": PROTOCOL_VERSION, **json_safe(body)}, allow_nan=False).encode()
 
 
-def decode_body(payload: bytes | bytearray | None) -> dict:
+def decode_body(payload: bytes | bytearray | None, max_bytes: int = MAX_REQUEST_BYTES) -> dict:
     """Parse a request body; an absent or empty payload is ``{}``.
 
-    Raises ProtocolError: too large, not a JSON object, or another protocol version.
+    Refused (ProtocolError ``bad_request``, naming the field where there is one): more
+    than ``max_bytes``, not UTF-8, not JSON, not an object, nested deeper than
+    MAX_JSON_DEPTH, non-finite numbers (the ``NaN``/``Infinity`` literals Python's json
+    accepts, and overflowing ones like ``1e999``), integers of more than 4300 digits.
+    Another ``"protocol"`` than 1 is ``unsupported_protocol``.
     """
     if not payload:
         return {}
-    if len(payload) > MAX_REQUEST_BYTES:
-        raise ProtocolError(BAD_REQUEST, f"body larger than {MAX_REQUEST_BYTES} bytes")
+    if len(payload) > max_bytes:
+        raise ProtocolError(BAD_REQUEST, f"body of {len(payload)} bytes; at most {max_bytes} are accepted")
     try:
         body = json.loads(bytes(payload).decode("utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ProtocolError(BAD_REQUEST, f"body is not UTF-8 JSON: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ProtocolError(BAD_REQUEST, f"body is not UTF-8: {exc}") from None
+    except RecursionError:
+        raise ProtocolError(BAD_REQUEST, f"body nested deeper than {MAX_JSON_DEPTH} levels") from None
+    except ValueError as exc:  # JSONDecodeError, and integers past Python's digit limit
+        raise ProtocolError(BAD_REQUEST, f"body is not valid JSON: {exc}") from None
     if not isinstance(body, dict):
-        raise ProtocolError(BAD_REQUEST, "body must be a JSON object")
+        raise ProtocolError(BAD_REQUEST, f"body must be a JSON object, not {_json_type(body)}")
+    _check_json_tree(body)
     version = body.get("protocol", PROTOCOL_VERSION)
-    if version != PROTOCOL_VERSION:
+    if version != PROTOCOL_VERSION or isinstance(version, bool):
         raise ProtocolError(UNSUPPORTED_PROTOCOL, f"this service speaks protocol {PROTOCOL_VERSION}, "
                             f"the request says {version!r}", field="protocol")
     return body
+
+
+def _json_type(value: Any) -> str:
+    return {dict: "an object", list: "an array", str: "a string", bool: "a boolean", int: "a number",
+            float: "a number", type(None): "null"}.get(type(value), type(value).__name__)
+
+
+def _check_json_tree(body: dict) -> None:
+    """Depth and finiteness of a parsed body, without recursion; errors name the field."""
+    stack: list[tuple[Any, str, int]] = [(body, "", 1)]
+    while stack:
+        node, path, depth = stack.pop()
+        if isinstance(node, (dict, list)):
+            if depth > MAX_JSON_DEPTH:
+                raise ProtocolError(BAD_REQUEST, f"nested deeper than {MAX_JSON_DEPTH} levels", path or None)
+            items = node.items() if isinstance(node, dict) else enumerate(node)
+            for k, v in items:
+                stack.append((v, f"{path}.{k}" if path else str(k), depth + 1))
+        elif isinstance(node, float) and not math.isfinite(node):
+            raise ProtocolError(BAD_REQUEST, f"must be a finite number (got {node})", path)
+
+
+def check_fields(body: dict, allowed: Iterable[str]) -> None:
+    """Refuse a request field this query does not take (``protocol`` is always allowed)."""
+    known = {"protocol", *allowed}
+    for name in body:
+        if name not in known:
+            takes = ", ".join(sorted(known - {"protocol"})) or "no fields"
+            raise ProtocolError(BAD_REQUEST, f"unknown request field (this query takes {takes})", name[:100])
 
 
 # -- zenoh configuration ------------------------------------------------------------

@@ -79,17 +79,20 @@ def wait_until(predicate, timeout: float, what: str):
 class ServiceProcess:
     """``python -m sph_service.service`` on a free loopback port, its log in a file."""
 
-    def __init__(self, root: Path, workers: int = 2, flush_interval: float = 0.2):
-        self.endpoint = f"tcp/127.0.0.1:{free_port()}"
-        self.recordings = root / "recordings"
+    def __init__(self, root: Path, workers: int = 2, flush_interval: float = 0.2, args=(), endpoint=None,
+                 recordings: Path | None = None, preexec_fn=None):
+        """args: further ``serve`` options; preexec_fn: run in the child before exec
+        (e.g. a resource limit)."""
+        self.endpoint = endpoint or f"tcp/127.0.0.1:{free_port()}"
+        self.recordings = recordings or root / "recordings"
         self.log_path = root / "service.log"
         env = {**os.environ, "PYTHONPATH": str(REPO), "CI": "1"}
         with open(self.log_path, "wb") as log:
             self.proc = subprocess.Popen(
                 [sys.executable, "-m", "sph_service.service", "--listen", self.endpoint,
                  "--recordings", str(self.recordings), "--workers", str(workers),
-                 "--flush-interval", str(flush_interval)],
-                stdin=subprocess.DEVNULL, stdout=log, stderr=log, env=env, cwd=root,
+                 "--flush-interval", str(flush_interval), *args],
+                stdin=subprocess.DEVNULL, stdout=log, stderr=log, env=env, cwd=root, preexec_fn=preexec_fn,
             )  # fmt: skip
         wait_until(lambda: self.proc.poll() is not None or self.event("listening"), 60, "the service to listen")
         assert self.proc.poll() is None, self.log_path.read_text()

@@ -47,7 +47,10 @@ class BackgroundObserver:
             if method == "stop":
                 return
             try:
-                getattr(self.inner, method)(*args)
+                if method == "call":
+                    args[0]()
+                else:
+                    getattr(self.inner, method)(*args)
             except Exception as exc:  # never leave the engine waiting on a dead thread
                 self.errors.append((method, exc))
             with self._cond:
@@ -66,6 +69,22 @@ class BackgroundObserver:
     def on_end(self, status: str, metrics: dict) -> None:
         self._put("on_end", status, metrics)
         self.close()
+
+    def call_and_wait(self, fn) -> None:
+        """Call ``fn()`` on the worker thread once every call handed over before it was
+        made, and wait until it returned (a barrier: e.g. flush what was recorded)."""
+        done = threading.Event()
+
+        def call():
+            try:
+                fn()
+            finally:
+                done.set()
+
+        if self._thread.is_alive():
+            self._put("call", call)
+            while not done.wait(0.5) and self._thread.is_alive():
+                pass
 
     def close(self, timeout: float | None = None) -> None:
         """Handle what is pending, then stop the thread. Idempotent."""

@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import argparse
 import os
+import ipaddress
 import signal
+import sys
 import threading
 from pathlib import Path
 
@@ -35,11 +37,33 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _positive_float(text: str) -> float:
+    value = float(text)
+    if not 0 < value < float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a number > 0, got {text}")
+    return value
+
+
 def _nonnegative_float(text: str) -> float:
     value = float(text)
-    if not value >= 0:
+    if not 0 <= value < float("inf"):
         raise argparse.ArgumentTypeError(f"must be a number >= 0, got {text}")
     return value
+
+
+def is_loopback_endpoint(endpoint: str) -> bool:
+    """``tcp/127.0.0.1:7447``, ``udp/[::1]:7447``, ``unixsock-stream/...``: reachable from
+    this host only. Anything else (``0.0.0.0``, a LAN address, a name) is not."""
+    proto, _, addr = endpoint.partition("/")
+    if proto.startswith("unixsock"):
+        return True
+    host = addr.split("#", 1)[0].rsplit(":", 1)[0].strip("[]")
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
 
 
 def add_serve_arguments(parser: argparse.ArgumentParser) -> None:
@@ -59,9 +83,23 @@ def add_serve_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--flush-interval", type=_nonnegative_float, default=d.flush_interval_s, metavar="S",
                    help="wall-clock seconds between recording flushes at most: what a SIGKILL can "
                         f"lose (default {d.flush_interval_s})")
+    g.add_argument("--flush-sim-interval", type=_nonnegative_float, default=d.flush_sim_interval_s,
+                   metavar="S", help="simulated seconds between recording flushes at most: a SIGKILL loses "
+                   f"less simulated time than this (0: wall clock only; default {d.flush_sim_interval_s})")
     g.add_argument("--publish-queue", type=_positive_int, default=d.publish_queue, metavar="N",
                    help="frames of one run waiting to be published; the oldest is dropped beyond "
                         f"(default {d.publish_queue})")
+    lim = parser.add_argument_group("limits (what one request may ask for; see docs/reliability.md)")
+    lim.add_argument("--max-request-bytes", type=_positive_int, default=d.max_request_bytes, metavar="N",
+                     help=f"largest request body accepted (default {d.max_request_bytes})")
+    lim.add_argument("--max-end-time", type=_positive_float, default=d.max_end_time, metavar="S",
+                     help=f"largest simulated end_time of a run (default {d.max_end_time})")
+    lim.add_argument("--max-frames", type=_positive_int, default=d.max_frames, metavar="N",
+                     help=f"most frames a run may record, end_time / frame_interval (default {d.max_frames})")
+    lim.add_argument("--max-run-seconds", type=_nonnegative_float, default=d.max_run_seconds, metavar="S",
+                     help="wall-clock seconds after which a run is stopped as failed (0: no cap, the default)")
+    lim.add_argument("--max-pending-checks", type=_positive_int, default=d.max_pending_checks, metavar="N",
+                     help=f"hydrostatic checks waiting at most (default {d.max_pending_checks})")
     g.add_argument("--shutdown-timeout", type=_nonnegative_float, default=120.0, metavar="S",
                    help="how long to wait for runs to reach their next frame on shutdown (default 120)")
     parser.add_argument("--log-level", default="info", choices=["debug", "info", "warning", "error"],
@@ -98,6 +136,9 @@ def options_from_args(args: argparse.Namespace) -> ServiceOptions:
         recordings=args.recordings, prefix=args.prefix, workers=args.workers,
         threads_per_run=args.threads_per_run, flush_interval_s=args.flush_interval,
         max_queued=args.max_queued, publish_queue=args.publish_queue, max_particles=args.max_particles,
+        flush_sim_interval_s=args.flush_sim_interval, max_request_bytes=args.max_request_bytes,
+        max_end_time=args.max_end_time, max_frames=args.max_frames, max_run_seconds=args.max_run_seconds,
+        max_pending_checks=args.max_pending_checks,
     )  # fmt: skip
 
 
@@ -115,10 +156,23 @@ def serve_main(args: argparse.Namespace) -> int:
     except (ValueError, zenoh.ZError) as exc:
         log_event("error", "bad_options", error=str(exc))
         return 2
+    listen = args.listen or ([] if args.zenoh_config else [DEFAULT_ENDPOINT])
+    for endpoint in listen:
+        if not is_loopback_endpoint(endpoint):
+            log_event("warning", "listening_beyond_loopback", endpoint=endpoint,
+                      hint="anyone who reaches this endpoint can submit runs: use TLS and access "
+                           "control (docs/reliability.md, 'Listening beyond loopback')")
     try:
         session = zenoh.open(conf)
     except zenoh.ZError as exc:
-        log_event("error", "zenoh_open_failed", error=str(exc), listen=args.listen, connect=args.connect)
+        text = str(exc)
+        busy = "address already in use" in text.lower()
+        log_event("error", "zenoh_open_failed", error=text, listen=listen, connect=args.connect,
+                  hint=("another process (another sph-service?) already listens on "
+                        f"{', '.join(listen)}" if busy else "check the endpoints and the zenoh config"))
+        if busy:
+            print(f"sph-service serve: cannot listen on {', '.join(listen)}: address already in use "
+                  "(is another service running there?)", file=sys.stderr)
         return 1
     stop = threading.Event()
 
@@ -135,9 +189,13 @@ def serve_main(args: argparse.Namespace) -> int:
     clean = False
     try:
         service = Service(session, options)
-        service.start()
-        log_event("info", "listening", listen=args.listen or ([] if args.zenoh_config else [DEFAULT_ENDPOINT]),
-                  connect=args.connect or [], pid=os.getpid())
+        try:
+            service.start()
+        except OSError as exc:  # recordings directory unusable, or held by another service
+            log_event("error", "recordings_unusable", recordings=str(options.recordings), error=str(exc))
+            print(f"sph-service serve: {exc}", file=sys.stderr)
+            return 1
+        log_event("info", "listening", listen=listen, connect=args.connect or [], pid=os.getpid())
         while not stop.wait(0.5):
             pass
         clean = service.stop(timeout=args.shutdown_timeout)

@@ -47,6 +47,8 @@ class RunEnvironment:
     publish_queue: int
     stopping: threading.Event
     on_status: Callable[[Run], None]  # publishes a status change
+    flush_sim_interval_s: float = 0.0  # simulated seconds between flushes at most; 0: wall clock only
+    max_run_seconds: float = 0.0  # wall-clock cap of one run; 0: none
 
 
 def write_json(path: os.PathLike, obj) -> None:
@@ -68,7 +70,11 @@ def finish(run: Run, env: RunEnvironment, status: str, reason: str | None, metri
     """Record the run's end: metrics.json, the Run record, a status publication, a log line."""
     metrics = dict(metrics or {})
     metrics.update(run_id=run.run_id, status=status, reason=reason)
-    write_json(run.directory / RUN_FILES["metrics"], metrics)
+    try:
+        write_json(run.directory / RUN_FILES["metrics"], metrics)
+    except OSError as exc:  # a full or vanished recordings directory: the run record still ends
+        log_event("error", "metrics_not_written", run_id=run.run_id, error=str(exc))
+        metrics["metrics_file_error"] = str(exc)
     run.update(status=status, reason=reason, metrics=json_safe(metrics), ended=time.time())
     env.on_status(run)
     log_event("warning" if status in ("failed", "interrupted") else "info", "run_ended",
@@ -109,14 +115,64 @@ class RunTracker:
         pass
 
 
-class EndOfRun:
-    """Forwards every call to ``inner``; at the end, a run stopped by the service's
-    shutdown (rather than by a cancel) becomes "interrupted", in the recordings too."""
+class SimTimeFlush:
+    """Observer placed after the recorders' BackgroundObserver and before the publisher:
+    on the first frame ``interval_s`` of simulated time after the last flushed one, the
+    engine waits until the recorders have recorded and flushed it.
 
-    def __init__(self, inner, run: Run, stopping: threading.Event):
+    So every frame published (or reached by the engine) lies less than ``interval_s``
+    of simulated time after a frame that is on disk: a kill loses less than that much
+    simulated time, whatever the wall-clock schedule (``flush_interval_s``) does.
+    """
+
+    def __init__(self, background: BackgroundObserver, recorders, interval_s: float):
+        self.background = background
+        self.recorders = recorders
+        self.interval_s = float(interval_s)
+        self._last = 0.0  # on_start flushes: the run's start is on disk
+
+    def _flush(self) -> None:
+        for r in self.recorders:
+            r.flush()
+
+    def on_start(self, info) -> None:
+        pass
+
+    def on_frame(self, frame) -> None:
+        if self.interval_s > 0 and frame.time - self._last >= self.interval_s * (1 - 1e-9):
+            self.background.call_and_wait(self._flush)
+            self._last = float(frame.time)
+
+    def on_log(self, time, level, message) -> None:
+        pass
+
+    def on_end(self, status, metrics) -> None:
+        pass
+
+
+def recording_failure(errors) -> str | None:
+    """The reason a run fails when a recorder raised (a full disk, a vanished directory)."""
+    for e in errors:
+        obs = getattr(e, "observer", None)
+        where = os.path.basename(obs.path) if hasattr(obs, "path") else "recorders"
+        exc = e.exception if hasattr(e, "exception") else e[1]
+        return f"recording failed: {where}: {type(exc).__name__}: {exc}"
+    return None
+
+
+class EndOfRun:
+    """Forwards every call to ``inner``; at the end, a run the service stopped gets the
+    status saying why, in the recordings too: "failed" when a recording failed or the
+    run outlived ``max_run_seconds``, "interrupted" on the service's shutdown, rather
+    than the runner's "cancelled" (kept for a cancel on request).
+
+    stop_cause(): (status, reason) the service stopped the run for, or None.
+    """
+
+    def __init__(self, inner, run: Run, stop_cause: Callable[[], tuple[str, str] | None]):
         self.inner = inner
         self.run = run
-        self.stopping = stopping
+        self.stop_cause = stop_cause
         self.status: str | None = None
         self.metrics: dict = {}
 
@@ -131,10 +187,12 @@ class EndOfRun:
 
     def on_end(self, status: str, metrics: dict) -> None:
         metrics = dict(metrics)
-        if status == "cancelled" and self.stopping.is_set() and not self.run.cancel_requested.is_set():
-            status = "interrupted"
-            metrics.update(status=status, reason=INTERRUPTED_REASON, end_reason=status)
-            self.inner.on_log(self.run.time, "warning", f"interrupted: {INTERRUPTED_REASON}")
+        cause = None if self.run.cancel_requested.is_set() else self.stop_cause()
+        if status == "cancelled" and cause is not None:
+            status, reason = cause
+            metrics.update(status=status, reason=reason, end_reason=status)
+            self.inner.on_log(self.run.time, "warning" if status == "interrupted" else "error",
+                              f"{status}: {reason}")
         self.status, self.metrics = status, metrics
         self.inner.on_end(status, metrics)
 
@@ -160,11 +218,25 @@ def execute_run(run: Run, env: RunEnvironment) -> None:
                                env.keys.run(run.run_id, "scalars"), run.run_id, env.publish_queue)
     recording = Fanout(recorders)
     background = BackgroundObserver(recording, name=f"record-{run.run_id}")
-    fanout = Fanout([background, publisher, RunTracker(run, recorders, publisher)])
-    end = EndOfRun(fanout, run, env.stopping)
+    fanout = Fanout([background, SimTimeFlush(background, recorders, env.flush_sim_interval_s),
+                     publisher, RunTracker(run, recorders, publisher)])
+    started = time.monotonic()
+
+    def stop_cause() -> tuple[str, str] | None:
+        failed = recording_failure(recording.errors + background.errors)
+        if failed:
+            return "failed", failed
+        if env.max_run_seconds > 0 and time.monotonic() - started > env.max_run_seconds:
+            return "failed", (f"the run took longer than {env.max_run_seconds} s of wall-clock time "
+                              "(limits.max_run_seconds)")
+        if env.stopping.is_set():
+            return "interrupted", INTERRUPTED_REASON
+        return None
+
+    end = EndOfRun(fanout, run, stop_cause)
     try:
         run_scene(run.scene, [end], run_id=run.run_id, sim=sim,
-                  should_stop=lambda: run.cancel_requested.is_set() or env.stopping.is_set())
+                  should_stop=lambda: run.cancel_requested.is_set() or stop_cause() is not None)
         status, metrics = end.status, end.metrics
     except Exception as exc:  # a bug below the runner: still finish the recordings
         log_event("error", "run_crashed", run_id=run.run_id, error=repr(exc))
@@ -180,6 +252,10 @@ def execute_run(run: Run, env: RunEnvironment) -> None:
             except Exception as exc:
                 log_event("error", "recording_close_failed", run_id=run.run_id, path=rec.path, error=repr(exc))
         publisher.close()
+    failed = recording_failure(recording.errors + background.errors)
+    if failed and status != "failed":  # e.g. the file could not be finished: the run is not whole
+        status = "failed"
+        metrics.update(status=status, reason=failed, end_reason=status)
     metrics.update(frames_published=publisher.published, frames_dropped=publisher.dropped,
                    observer_errors=[f"{type(e.observer).__name__}.{e.method}: {e.exception!r}"
                                     for e in recording.errors + fanout.errors])

@@ -25,11 +25,13 @@ from sph_service.engine.kernels import KERNELS
 from sph_service.observers import frame_codec
 from sph_service.protocol import (
     BAD_REQUEST, INTERNAL, INVALID_SCENE, MAX_REQUEST_BYTES, NOT_FOUND, PROTOCOL_VERSION, QUEUE_FULL,
-    RUN_STATES, SHUTTING_DOWN, UNAVAILABLE, WILDCARD, Keys, ProtocolError, decode_body, encode_body,
+    RUN_STATES, SHUTTING_DOWN, STORAGE, UNAVAILABLE, WILDCARD, Keys, ProtocolError, check_fields,
+    decode_body, encode_body,
 )  # fmt: skip
 from sph_service.scene import SceneError, list_shipped_scenes, load_scene
 from sph_service.service.execution import RunEnvironment, execute_run, finish, prepare_directory
 from sph_service.service.logs import log_event
+from sph_service.service.recovery import RecordingsLock, recover_runs
 from sph_service.service.runs import Run, RunPool, new_run_id
 
 _FIELD = re.compile(r"^([A-Za-z_][A-Za-z0-9_.]*): ")
@@ -45,10 +47,22 @@ class ServiceOptions:
     workers: int = field(default_factory=lambda: os.cpu_count() or 1)
     threads_per_run: int | None = None  # numba threads of one run; None: cores // workers
     flush_interval_s: float = 0.5
+    flush_sim_interval_s: float = 0.1  # simulated seconds between flushes at most (0: off)
     max_queued: int = 64
     publish_queue: int = 8
     max_particles: int = 2_000_000
     max_pending_checks: int = 4
+    max_request_bytes: int = MAX_REQUEST_BYTES
+    max_end_time: float = 3600.0  # simulated seconds a run may ask for
+    max_frames: int = 1_000_000  # frames a run may ask for (end_time / output.frame_interval)
+    max_run_seconds: float = 0.0  # wall-clock seconds a run may take; 0: no cap
+
+    def limits(self) -> dict:
+        """The limits a request is held to, as ``info`` reports them."""
+        return {"max_queued": self.max_queued, "max_request_bytes": self.max_request_bytes,
+                "max_particles": self.max_particles, "max_end_time": self.max_end_time,
+                "max_frames": self.max_frames, "max_run_seconds": self.max_run_seconds,
+                "publish_queue": self.publish_queue, "max_pending_checks": self.max_pending_checks}
 
     def resolved_threads(self) -> int:
         return self.threads_per_run or max(1, (os.cpu_count() or 1) // max(1, self.workers))
@@ -64,6 +78,11 @@ def _is_wildcard(key: str) -> bool:
     return "*" in key or "$" in key
 
 
+#: overrides a request may carry at most, and the longest override path or string
+MAX_OVERRIDES = 256
+MAX_OVERRIDE_CHARS = 1000
+
+
 def load_requested_scene(body: dict, default: str | None = None):
     """The scene a request names: ``scene`` (a shipped scene's name or an inline table)
     and ``overrides``; returns (Scene, source). Raises ProtocolError."""
@@ -73,7 +92,7 @@ def load_requested_scene(body: dict, default: str | None = None):
         raise ProtocolError(BAD_REQUEST, "a scene is required: a shipped scene's name or a table", "scene")
     if isinstance(source, str):
         if source not in list_shipped_scenes():  # never a path on the service's disk
-            raise ProtocolError(INVALID_SCENE, f"unknown shipped scene {source!r} "
+            raise ProtocolError(INVALID_SCENE, f"unknown shipped scene {source[:100]!r} "
                                 f"(shipped: {', '.join(list_shipped_scenes())})", "scene")
     elif not isinstance(source, dict):
         raise ProtocolError(BAD_REQUEST, "must be a shipped scene's name or a table", "scene")
@@ -81,6 +100,10 @@ def load_requested_scene(body: dict, default: str | None = None):
         isinstance(overrides, list) and not all(isinstance(o, str) for o in overrides)
     ):
         raise ProtocolError(BAD_REQUEST, 'a table {"a.b": value} or a list of "a.b=value" strings', "overrides")
+    if len(overrides) > MAX_OVERRIDES:
+        raise ProtocolError(BAD_REQUEST, f"{len(overrides)} overrides; at most {MAX_OVERRIDES}", "overrides")
+    if any(len(o) > MAX_OVERRIDE_CHARS for o in overrides):
+        raise ProtocolError(BAD_REQUEST, f"an override longer than {MAX_OVERRIDE_CHARS} characters", "overrides")
     try:
         scene = load_scene(source, overrides)
     except SceneError as exc:
@@ -98,6 +121,7 @@ class Service:
         self.options = options
         self.keys = Keys(options.prefix)
         self.recordings = Path(options.recordings).resolve()
+        self._lock_file: RecordingsLock | None = None
         self.stopping = threading.Event()
         self._runs: dict[str, Run] = {}
         self._runs_lock = threading.Lock()
@@ -109,6 +133,7 @@ class Service:
         self._env = RunEnvironment(
             session=session, keys=self.keys, flush_interval_s=options.flush_interval_s,
             publish_queue=options.publish_queue, stopping=self.stopping, on_status=self.publish_status,
+            flush_sim_interval_s=options.flush_sim_interval_s, max_run_seconds=options.max_run_seconds,
         )  # fmt: skip
         self.pool = RunPool(options.workers, options.max_queued, lambda run: execute_run(run, self._env),
                             thread_init=self._init_worker)
@@ -116,7 +141,12 @@ class Service:
     # -- life cycle -------------------------------------------------------------------
 
     def start(self) -> None:
+        """Raises OSError when the recordings directory cannot be used (or another
+        service holds it), before anything is declared on zenoh."""
         self.recordings.mkdir(parents=True, exist_ok=True)
+        self._lock_file = RecordingsLock.acquire(self.recordings)
+        for run in recover_runs(self.recordings):  # runs of earlier lives of the service, in id order
+            self._runs[run.run_id] = run
         _threadsafe_numba()
         k = self.keys
         handlers: dict[str, Callable[[zenoh.Query], None]] = {
@@ -147,6 +177,8 @@ class Service:
         for entity in reversed(self._declared):
             entity.undeclare()
         self._declared.clear()
+        if self._lock_file is not None:
+            self._lock_file.release()
         log_event("info" if clean else "error", "stopped", clean=clean)
         return clean
 
@@ -171,7 +203,8 @@ class Service:
         """Decode the body, call ``handler(body)``, reply its result or the error."""
         try:
             payload = query.payload.to_bytes() if query.payload is not None else None
-            query.reply(key, encode_body(handler(decode_body(payload))), encoding=_JSON)
+            body = decode_body(payload, self.options.max_request_bytes)
+            query.reply(key, encode_body(handler(body)), encoding=_JSON)
         except ProtocolError as exc:
             query.reply_err(encode_body(exc.to_body()), encoding=_JSON)
         except Exception as exc:
@@ -188,7 +221,7 @@ class Service:
         return False
 
     def _on_info(self, query: zenoh.Query) -> None:
-        self._answer(query, self.keys.info, lambda body: self.info())
+        self._answer(query, self.keys.info, lambda body: check_fields(body, ()) or self.info())
 
     def info(self) -> dict:
         o = self.options
@@ -207,10 +240,9 @@ class Service:
             "workers": self.pool.workers,
             "threads_per_run": o.resolved_threads(),
             "runs": self.pool.counts(),
-            "limits": {"max_queued": o.max_queued, "max_request_bytes": MAX_REQUEST_BYTES,
-                       "max_particles": o.max_particles, "publish_queue": o.publish_queue,
-                       "max_pending_checks": o.max_pending_checks},
+            "limits": o.limits(),
             "flush_interval_s": o.flush_interval_s,
+            "flush_sim_interval_s": o.flush_sim_interval_s,
             "recordings": str(self.recordings),
             "frame_layout": {"magic": frame_codec.MAGIC.decode(), "version": frame_codec.VERSION,
                              "header_bytes": frame_codec.HEADER_SIZE},
@@ -222,12 +254,10 @@ class Service:
 
     def submit(self, body: dict) -> dict:
         """Validate the scene, create the run and its directory, queue it."""
+        check_fields(body, ("scene", "overrides"))
         self.pool.check_accepting()
         scene, source = load_requested_scene(body)
-        n = estimate_particles(scene)
-        if n > self.options.max_particles:
-            raise ProtocolError(INVALID_SCENE, f"{n} grains; this service runs at most "
-                                f"{self.options.max_particles}", "geometry")
+        n = self.check_caps(scene)
         run = self._new_run(scene, source)
 
         def on_queued(run: Run, position: int) -> None:
@@ -246,6 +276,23 @@ class Service:
                 "keys": {leaf: self.keys.run(rid, leaf)
                          for leaf in ("status", "state", "scalars", "cancel", "results")}}
 
+    def check_caps(self, scene) -> int:
+        """Refuse a scene beyond the service's limits; returns its grain count."""
+        o = self.options
+        n = estimate_particles(scene)
+        if n > o.max_particles:
+            raise ProtocolError(INVALID_SCENE, f"{n} grains; this service runs at most {o.max_particles} "
+                                "(limits.max_particles)", "geometry")
+        if scene.end_time > o.max_end_time:
+            raise ProtocolError(INVALID_SCENE, f"{scene.end_time} s of simulated time; this service runs "
+                                f"at most {o.max_end_time} s (limits.max_end_time)", "end_time")
+        frames = scene.end_time / scene.output.frame_interval
+        if frames > o.max_frames:
+            raise ProtocolError(INVALID_SCENE, f"{frames:.0f} frames (end_time / frame_interval); this "
+                                f"service records at most {o.max_frames} (limits.max_frames)",
+                                "output.frame_interval")
+        return n
+
     def _new_run(self, scene, source: str) -> Run:
         for _ in range(16):
             rid = new_run_id()
@@ -256,10 +303,12 @@ class Service:
                 self._runs[rid] = run
             try:
                 prepare_directory(run)
-            except OSError:
+            except OSError as exc:  # unwritable, full, or no longer a directory
                 with self._runs_lock:
                     del self._runs[rid]
-                raise
+                log_event("error", "run_directory_failed", directory=str(run.directory), error=str(exc))
+                raise ProtocolError(STORAGE, f"cannot write the run's directory under {self.recordings}: "
+                                    f"{exc.strerror or exc}") from None
             return run
         raise ProtocolError(INTERNAL, "could not make a fresh run id")
 
@@ -267,8 +316,9 @@ class Service:
         self._answer(query, self.keys.runs, self.list_runs)
 
     def list_runs(self, body: dict) -> dict:
+        check_fields(body, ("status",))
         wanted = body.get("status")
-        if wanted is not None and (not isinstance(wanted, list) or not set(wanted) <= set(RUN_STATES)):
+        if wanted is not None and (not isinstance(wanted, list) or not all(w in RUN_STATES for w in wanted)):
             raise ProtocolError(BAD_REQUEST, f"a list of states out of {list(RUN_STATES)}", "status")
         with self._runs_lock:
             runs = list(self._runs.values())
@@ -282,13 +332,14 @@ class Service:
         self._answer(query, key, lambda body: self._run_query(key, body))
 
     def _run_query(self, key: str, body: dict) -> dict:
+        check_fields(body, ())
         parsed = self.keys.parse_run(key)
         run = None
         if parsed is not None:
             with self._runs_lock:
                 run = self._runs.get(parsed[0])
         if run is None:
-            raise ProtocolError(NOT_FOUND, f"no run {key.split('/')[-2]!r} on this service", "run_id")
+            raise ProtocolError(NOT_FOUND, f"no run {key.split('/')[-2][:100]!r} on this service", "run_id")
         leaf = parsed[1]
         if leaf == "status":
             return run.status_body(self.pool.position(run))
@@ -318,8 +369,13 @@ class Service:
             check = _hydrostatic_check()
             if check is None:
                 raise ProtocolError(UNAVAILABLE, "the hydrostatic check is not installed in this service")
+            check_fields(body, ("scene", "overrides", "options"))
             scene, _ = load_requested_scene(body, default="paper_hydrostatic")
+            self.check_caps(scene)
             options = check_options(body.get("options"))
+            if options.get("max_settle", 0.0) > self.options.max_end_time:
+                raise ProtocolError(BAD_REQUEST, f"at most limits.max_end_time = {self.options.max_end_time} s",
+                                    "options.max_settle")
             with self._checks_lock:
                 if self._pending_checks >= self.options.max_pending_checks:
                     raise ProtocolError(QUEUE_FULL, f"{self._pending_checks} checks are pending")
@@ -362,7 +418,7 @@ def check_options(options) -> dict:
     for name, value in options.items():
         if name not in CHECK_OPTIONS:
             raise ProtocolError(BAD_REQUEST, f"unknown option (known: {', '.join(CHECK_OPTIONS)})",
-                                f"options.{name}")
+                                f"options.{name[:100]}")
         lo, hi = CHECK_OPTIONS[name]
         integral = isinstance(lo, int) and isinstance(hi, int)
         ok_type = isinstance(value, int) if integral else isinstance(value, (int, float))
