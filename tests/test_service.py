@@ -86,6 +86,7 @@ class ServiceProcess:
         self.endpoint = endpoint or f"tcp/127.0.0.1:{free_port()}"
         self.recordings = recordings or root / "recordings"
         self.log_path = root / "service.log"
+        root.mkdir(parents=True, exist_ok=True)
         env = {**os.environ, "PYTHONPATH": str(REPO), "CI": "1"}
         with open(self.log_path, "wb") as log:
             self.proc = subprocess.Popen(

@@ -174,6 +174,7 @@ class FlushingRecorder:
     def close(self) -> None:
         """Finish the file (footer, summary) and close it. Idempotent."""
         if not self.closed and self._started:
+            self.closed = True  # also when finishing fails (a full disk): never twice
             self._finish()
             self.flushed_frames = self._frames_written
         self.closed = True

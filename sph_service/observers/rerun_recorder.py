@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import json
 import os
+import threading
 
 import numpy as np
 import rerun as rr
@@ -80,6 +81,10 @@ class RerunRecorder(FlushingRecorder):
     each observer call); 0 flushes on every call.
     pressure_max: fixed colour scale [Pa]; None uses the running maximum.
     spawn: also stream to a rerun viewer spawned on this machine (a live watch).
+    flush_timeout_s: a flush that has not reached the file by then raises RuntimeError.
+    rerun's file sink gives up silently on a write error (a full disk): a flush then
+    never completes, and ``disconnect`` would block for ever -- so after a failed
+    flush the stream is disconnected on a daemon thread and left to it.
     Not thread-safe: rerun's timeline cursor is per thread, call from one thread.
     """
 
@@ -93,8 +98,11 @@ class RerunRecorder(FlushingRecorder):
         pressure_max: float | None = None,
         record_velocities: bool = True,
         spawn: bool = False,
+        flush_timeout_s: float = 10.0,
     ):
         super().__init__(flush_interval_s)
+        self.flush_timeout_s = float(flush_timeout_s)
+        self._broken = False
         self.path = os.fspath(path)
         self.application_id = application_id
         self.recording_id = recording_id
@@ -180,11 +188,23 @@ class RerunRecorder(FlushingRecorder):
     # -- file ------------------------------------------------------------------------
 
     def _write_out(self) -> None:
-        self._rec.flush()  # blocks until the batcher and the file sink have written
+        if self._broken:
+            raise RuntimeError(f"{self.path}: an earlier flush did not complete (is the disk full?)")
+        try:  # blocks until the batcher and the file sink have written
+            self._rec.flush(timeout_sec=self.flush_timeout_s)
+        except RuntimeError as exc:
+            self._broken = True
+            raise RuntimeError(f"{self.path}: flush did not complete in {self.flush_timeout_s} s "
+                               f"(is the disk full?): {exc}") from None
 
     def _finish(self) -> None:
-        self._rec.flush()
-        self._rec.disconnect()  # writes the footer and closes the file
+        try:
+            self._write_out()
+        finally:
+            if self._broken:
+                threading.Thread(target=self._rec.disconnect, name="rerun-disconnect", daemon=True).start()
+            else:
+                self._rec.disconnect()  # writes the footer and closes the file
 
     # -- helpers ---------------------------------------------------------------------
 

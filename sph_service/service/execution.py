@@ -15,6 +15,7 @@ import json
 import os
 import threading
 import time
+import traceback
 from dataclasses import dataclass
 from typing import Callable
 
@@ -24,7 +25,7 @@ from sph_service.build import build_simulation
 from sph_service.engine.observer import Frame, RunInfo
 from sph_service.observers._common import run_info_to_dict
 from sph_service.observers.mcap_recorder import McapRecorder
-from sph_service.observers.multi import Fanout
+from sph_service.observers.multi import Fanout, ObserverError
 from sph_service.observers.rerun_recorder import RerunRecorder
 from sph_service.protocol import Keys, json_safe
 from sph_service.runner import run_scene
@@ -130,10 +131,14 @@ class SimTimeFlush:
         self.recorders = recorders
         self.interval_s = float(interval_s)
         self._last = 0.0  # on_start flushes: the run's start is on disk
+        self.errors: list[ObserverError] = []  # what a recorder's flush raised
 
     def _flush(self) -> None:
         for r in self.recorders:
-            r.flush()
+            try:
+                r.flush()
+            except Exception as exc:
+                self.errors.append(ObserverError(r, "flush", exc, traceback.format_exc()))
 
     def on_start(self, info) -> None:
         pass
@@ -218,12 +223,12 @@ def execute_run(run: Run, env: RunEnvironment) -> None:
                                env.keys.run(run.run_id, "scalars"), run.run_id, env.publish_queue)
     recording = Fanout(recorders)
     background = BackgroundObserver(recording, name=f"record-{run.run_id}")
-    fanout = Fanout([background, SimTimeFlush(background, recorders, env.flush_sim_interval_s),
-                     publisher, RunTracker(run, recorders, publisher)])
+    sim_flush = SimTimeFlush(background, recorders, env.flush_sim_interval_s)
+    fanout = Fanout([background, sim_flush, publisher, RunTracker(run, recorders, publisher)])
     started = time.monotonic()
 
     def stop_cause() -> tuple[str, str] | None:
-        failed = recording_failure(recording.errors + background.errors)
+        failed = recording_failure(recording.errors + sim_flush.errors + background.errors)
         if failed:
             return "failed", failed
         if env.max_run_seconds > 0 and time.monotonic() - started > env.max_run_seconds:
@@ -252,7 +257,7 @@ def execute_run(run: Run, env: RunEnvironment) -> None:
             except Exception as exc:
                 log_event("error", "recording_close_failed", run_id=run.run_id, path=rec.path, error=repr(exc))
         publisher.close()
-    failed = recording_failure(recording.errors + background.errors)
+    failed = recording_failure(recording.errors + sim_flush.errors + background.errors)
     if failed and status != "failed":  # e.g. the file could not be finished: the run is not whole
         status = "failed"
         metrics.update(status=status, reason=failed, end_reason=status)
