@@ -39,6 +39,17 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def open_when_listening(endpoint: str, proc: subprocess.Popen, timeout: float) -> zenoh.Session:
+    """A client session, once the service (starting in ``proc``) accepts connections."""
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            return zenoh.open(zenoh_config(mode="client", connect=[endpoint]))
+        except zenoh.ZError:
+            if proc.poll() is not None or time.monotonic() > deadline:
+                raise SystemExit(f"the service did not start listening on {endpoint}") from None
+
+
 def percentile(values: list[float], q: float) -> float:
     """The q-th percentile, nearest rank."""
     ordered = sorted(values)
@@ -63,7 +74,7 @@ def main(argv: list[str] | None = None) -> int:
                                 stdin=subprocess.DEVNULL, stdout=log, stderr=log, env=env, cwd=work)
     keys = Keys("sph")
     try:
-        with zenoh.open(zenoh_config(mode="client", connect=[endpoint])) as session:
+        with open_when_listening(endpoint, proc, 60) as session:
             if not wait_for_service(session, keys, 60):
                 raise SystemExit(f"the service did not come up; see {work / 'service.log'}")
             client = Client(session, keys, timeout=30)
