@@ -336,7 +336,9 @@ def test_full_disk_fails_the_run_and_serves_on(tmp_path):
         big = {"end_time": 1.0, "output.frame_interval": 0.0005}  # 2001 frames of 110 grains: MBs
         st = wait_final(svc.client, svc.client.submit("paper_collapse", big)["run_id"])
         assert st["status"] == "failed", st
-        assert st["reason"].startswith("recording failed: run.") and "File too large" in st["reason"], st["reason"]
+        reason = st["reason"]  # whichever recorder hit the limit first: MCAP's OSError or rerun's flush
+        assert reason.startswith(("recording failed: run.mcap", "recording failed: run.rrd")), reason
+        assert "File too large" in reason or "is the disk full?" in reason, reason
         assert st["time"] < 1.0  # stopped when the recording failed, not run to its end
         assert svc.client.info()["runs"] == {"queued": 0, "running": 0}
         assert wait_final(svc.client, svc.client.submit("paper_collapse", TINY)["run_id"])["status"] == "done"

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import json
 import os
-import threading
 
 import numpy as np
 import rerun as rr
@@ -73,6 +72,10 @@ def _copy(a, dtype) -> np.ndarray:
     return np.array(a, dtype=dtype, copy=True)
 
 
+#: recording streams whose file sink failed (see RerunRecorder): kept alive to the end
+BROKEN_STREAMS: list = []
+
+
 class RerunRecorder(FlushingRecorder):
     """Observer writing one run to ``path`` (.rrd) through its own RecordingStream.
 
@@ -83,8 +86,10 @@ class RerunRecorder(FlushingRecorder):
     spawn: also stream to a rerun viewer spawned on this machine (a live watch).
     flush_timeout_s: a flush that has not reached the file by then raises RuntimeError.
     rerun's file sink gives up silently on a write error (a full disk): a flush then
-    never completes, and ``disconnect`` would block for ever -- so after a failed
-    flush the stream is disconnected on a daemon thread and left to it.
+    never completes, and ``disconnect``, dropping the stream and rerun's own exit
+    handler would all block for ever. So a stream whose flush failed is kept in
+    BROKEN_STREAMS, never disconnected, and a process holding one must leave with
+    ``os._exit`` (``sph-service serve`` does).
     Not thread-safe: rerun's timeline cursor is per thread, call from one thread.
     """
 
@@ -189,22 +194,21 @@ class RerunRecorder(FlushingRecorder):
 
     def _write_out(self) -> None:
         if self._broken:
-            raise RuntimeError(f"{self.path}: an earlier flush did not complete (is the disk full?)")
+            raise RuntimeError("an earlier flush did not reach the file (is the disk full?)")
         try:  # blocks until the batcher and the file sink have written
             self._rec.flush(timeout_sec=self.flush_timeout_s)
         except RuntimeError as exc:
             self._broken = True
-            raise RuntimeError(f"{self.path}: flush did not complete in {self.flush_timeout_s} s "
+            raise RuntimeError(f"flush did not reach the file in {self.flush_timeout_s} s "
                                f"(is the disk full?): {exc}") from None
 
     def _finish(self) -> None:
         try:
             self._write_out()
-        finally:
-            if self._broken:
-                threading.Thread(target=self._rec.disconnect, name="rerun-disconnect", daemon=True).start()
-            else:
-                self._rec.disconnect()  # writes the footer and closes the file
+        except RuntimeError:
+            BROKEN_STREAMS.append(self._rec)  # never dropped: that would block the thread dropping it
+            raise
+        self._rec.disconnect()  # writes the footer and closes the file
 
     # -- helpers ---------------------------------------------------------------------
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import os
 import ipaddress
+import logging
 import signal
 import sys
 import threading
@@ -201,7 +202,15 @@ def serve_main(args: argparse.Namespace) -> int:
         clean = service.stop(timeout=args.shutdown_timeout)
     finally:
         session.close()
-    return 0 if clean else 1
+    code = 0 if clean else 1
+    from sph_service.observers.rerun_recorder import BROKEN_STREAMS
+
+    if BROKEN_STREAMS:  # rerun's exit handler would wait for ever on a stream whose sink failed
+        log_event("warning", "exit_without_rerun_shutdown", broken_recordings=len(BROKEN_STREAMS))
+        logging.shutdown()
+        sys.stdout.flush()
+        os._exit(code)
+    return code
 
 
 def main(argv: list[str] | None = None) -> int:
