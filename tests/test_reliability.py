@@ -476,3 +476,10 @@ def test_loopback_by_default_and_beyond_it_only_on_request():
                                                   "unixsock-stream//tmp/s", "tls/127.0.0.1:7447#iface=lo"))
     assert not any(is_loopback_endpoint(e) for e in ("tcp/0.0.0.0:7447", "tcp/[::]:7447", "tcp/10.0.0.5:7447",
                                                       "tls/example.org:7447"))
+
+
+def test_the_documented_tls_and_access_control_config_is_valid_for_zenoh():
+    conf = zenoh.Config.from_file(str(REPO / "docs" / "examples" / "service-tls.json5"))
+    assert json.loads(conf.get_json("transport/link/tls/enable_mtls")) is True
+    assert json.loads(conf.get_json("access_control/default_permission")) == "deny"
+    assert not all(is_loopback_endpoint(e) for e in json.loads(conf.get_json("listen/endpoints")))
