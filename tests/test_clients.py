@@ -65,7 +65,8 @@ def service(tmp_path_factory):
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     recordings = tmp_path_factory.mktemp("recordings")
     proc = subprocess.Popen([sys.executable, "-m", "sph_service.service", "--listen", endpoint,
-                             "--recordings", str(recordings), "--workers", "1", "--flush-interval", "0.2"],
+                             "--recordings", str(recordings), "--workers", "1", "--flush-interval", "0.2",
+                             "--flush-sim-interval", "0.02"],
                             env=env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     log = []
     try:

@@ -375,10 +375,12 @@ def test_fifty_runs_at_once_on_a_pool_of_two(fuzz_svc, tmp_path):
         runs = svc.client.runs()["runs"]
         assert len(runs) == 50 and {r["run_id"] for r in runs} == set(ids)  # none lost
         assert all(r["status"] == "done" for r in runs)
-        order = [r["run_id"] for r in runs]  # submission order, as the service accepted them
-        started = [e["run_id"] for e in svc.events() if e["event"] == "run_started"]
-        assert started == order
-        assert [r["started"] for r in runs] == sorted(r["started"] for r in runs)
+        # runs are listed in submission order (as the service accepted them); each run's
+        # start is stamped when a worker takes it off the FIFO queue, under its lock
+        started = [r["started"] for r in runs]
+        assert started == sorted(started), "a run started before one submitted earlier"
+        queued = [e["run_id"] for e in svc.events() if e["event"] == "run_queued"]
+        assert queued == [r["run_id"] for r in runs]
         assert all(metrics_file(svc, r)["status"] == "done" for r in ids)
         assert max(e.get("queue_position") or 0 for e in svc.events() if e["event"] == "run_queued") >= 10
     finally:

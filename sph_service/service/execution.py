@@ -208,7 +208,7 @@ def execute_run(run: Run, env: RunEnvironment) -> None:
         finish(run, env, "cancelled" if run.cancel_requested.is_set() else "interrupted",
                "stopped before the run started")
         return
-    run.update(status="running", started=time.time())
+    run.update(status="running", started=run.started or time.time())
     env.on_status(run)
     log_event("info", "run_started", run_id=run.run_id, scene=run.scene.name)
     try:

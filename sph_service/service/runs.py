@@ -203,6 +203,7 @@ class RunPool:
                 if self._closed:
                     return
                 run = self._queue.popleft()
+                run.update(started=time.time())  # under the queue's lock: start times follow FIFO order
                 self._running += 1
             try:
                 self._execute(run)
