@@ -72,6 +72,10 @@ def _copy(a, dtype) -> np.ndarray:
     return np.array(a, dtype=dtype, copy=True)
 
 
+#: recording streams whose file sink failed (see RerunRecorder): kept alive to the end
+BROKEN_STREAMS: list = []
+
+
 class RerunRecorder(FlushingRecorder):
     """Observer writing one run to ``path`` (.rrd) through its own RecordingStream.
 
@@ -80,6 +84,12 @@ class RerunRecorder(FlushingRecorder):
     each observer call); 0 flushes on every call.
     pressure_max: fixed colour scale [Pa]; None uses the running maximum.
     spawn: also stream to a rerun viewer spawned on this machine (a live watch).
+    flush_timeout_s: a flush that has not reached the file by then raises RuntimeError.
+    rerun's file sink gives up silently on a write error (a full disk): a flush then
+    never completes, and ``disconnect``, dropping the stream and rerun's own exit
+    handler would all block for ever. So a stream whose flush failed is kept in
+    BROKEN_STREAMS, never disconnected, and a process holding one must leave with
+    ``os._exit`` (``sph-service serve`` does).
     Not thread-safe: rerun's timeline cursor is per thread, call from one thread.
     """
 
@@ -93,8 +103,11 @@ class RerunRecorder(FlushingRecorder):
         pressure_max: float | None = None,
         record_velocities: bool = True,
         spawn: bool = False,
+        flush_timeout_s: float = 10.0,
     ):
         super().__init__(flush_interval_s)
+        self.flush_timeout_s = float(flush_timeout_s)
+        self._broken = False
         self.path = os.fspath(path)
         self.application_id = application_id
         self.recording_id = recording_id
@@ -197,12 +210,22 @@ class RerunRecorder(FlushingRecorder):
         self._scalar_buf = {}
 
     def _write_out(self) -> None:
+        if self._broken:
+            raise RuntimeError("an earlier flush did not reach the file (is the disk full?)")
         self._send_scalars()
-        self._rec.flush()  # blocks until the batcher and the file sink have written
+        try:  # blocks until the batcher and the file sink have written
+            self._rec.flush(timeout_sec=self.flush_timeout_s)
+        except RuntimeError as exc:
+            self._broken = True
+            raise RuntimeError(f"flush did not reach the file in {self.flush_timeout_s} s "
+                               f"(is the disk full?): {exc}") from None
 
     def _finish(self) -> None:
-        self._send_scalars()
-        self._rec.flush()
+        try:
+            self._write_out()  # the scalar columns still pending, then a flush
+        except RuntimeError:
+            BROKEN_STREAMS.append(self._rec)  # never dropped: that would block the thread dropping it
+            raise
         self._rec.disconnect()  # writes the footer and closes the file
 
     # -- helpers ---------------------------------------------------------------------
