@@ -45,6 +45,8 @@ QUEUE_FULL = "queue_full"
 SHUTTING_DOWN = "shutting_down"
 WILDCARD = "wildcard_refused"
 UNAVAILABLE = "unavailable"
+DIVERGED = "diverged"  # a co-simulation step diverged and was rolled back
+RUN_ENDED = "run_ended"  # a co-simulation query to a run that has ended
 INTERNAL = "internal"
 
 
@@ -97,7 +99,8 @@ class Keys:
         self.check_hydrostatic = f"{p}/service/check/hydrostatic"
 
     def run(self, run_id: str, leaf: str) -> str:
-        """``<prefix>/runs/<run_id>/<leaf>``; leaf is status, cancel, results, state or scalars.
+        """``<prefix>/runs/<run_id>/<leaf>``; leaf is status, cancel, results, state or scalars
+        (and step, variables, terminate for a co-simulation run).
         ``run_id="*"`` gives the pattern matching every run."""
         return f"{self.prefix}/runs/{run_id}/{leaf}"
 

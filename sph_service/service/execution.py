@@ -139,15 +139,23 @@ class EndOfRun:
         self.inner.on_end(status, metrics)
 
 
-def execute_run(run: Run, env: RunEnvironment) -> None:
-    """Run ``run`` to its end in this thread; never raises."""
+def begin_run(run: Run, env: RunEnvironment, **log_fields) -> bool:
+    """Mark ``run`` running (published, logged); False, with the run finished, when it
+    was cancelled or the service stopped before it could start."""
     if run.cancel_requested.is_set() or env.stopping.is_set():
         finish(run, env, "cancelled" if run.cancel_requested.is_set() else "interrupted",
                "stopped before the run started")
-        return
+        return False
     run.update(status="running", started=time.time())
     env.on_status(run)
-    log_event("info", "run_started", run_id=run.run_id, scene=run.scene.name)
+    log_event("info", "run_started", run_id=run.run_id, scene=run.scene.name, **log_fields)
+    return True
+
+
+def execute_run(run: Run, env: RunEnvironment) -> None:
+    """Run ``run`` to its end in this thread; never raises."""
+    if not begin_run(run, env):
+        return
     try:
         sim = build_simulation(run.scene)
     except Exception as exc:  # SceneError (e.g. too many grains), or a build bug

@@ -28,6 +28,7 @@ from sph_service.protocol import (
     RUN_STATES, SHUTTING_DOWN, UNAVAILABLE, WILDCARD, Keys, ProtocolError, decode_body, encode_body,
 )  # fmt: skip
 from sph_service.scene import SceneError, list_shipped_scenes, load_scene
+from sph_service.service.cosim import CosimRuns, cosim_parameters
 from sph_service.service.execution import RunEnvironment, execute_run, finish, prepare_directory
 from sph_service.service.logs import log_event
 from sph_service.service.runs import Run, RunPool, new_run_id
@@ -110,7 +111,8 @@ class Service:
             session=session, keys=self.keys, flush_interval_s=options.flush_interval_s,
             publish_queue=options.publish_queue, stopping=self.stopping, on_status=self.publish_status,
         )  # fmt: skip
-        self.pool = RunPool(options.workers, options.max_queued, lambda run: execute_run(run, self._env),
+        self.cosim = CosimRuns(self._env, lambda run: execute_run(run, self._env))
+        self.pool = RunPool(options.workers, options.max_queued, self.cosim.execute,
                             thread_init=self._init_worker)
 
     # -- life cycle -------------------------------------------------------------------
@@ -127,6 +129,7 @@ class Service:
             k.run("*", "status"): self._on_run_query,
             k.run("*", "cancel"): self._on_run_query,
             k.run("*", "results"): self._on_run_query,
+            **self.cosim.handlers(),
         }
         for key, handler in handlers.items():
             self._declared.append(self.session.declare_queryable(key, handler))
@@ -228,7 +231,9 @@ class Service:
         if n > self.options.max_particles:
             raise ProtocolError(INVALID_SCENE, f"{n} grains; this service runs at most "
                                 f"{self.options.max_particles}", "geometry")
+        cosim = cosim_parameters(body, scene)
         run = self._new_run(scene, source)
+        cosim_keys = self.cosim.add(run, cosim) if cosim is not None else {}
 
         def on_queued(run: Run, position: int) -> None:
             log_event("info", "run_queued", run_id=run.run_id, scene=scene.name, source=source,
@@ -240,11 +245,13 @@ class Service:
         except ProtocolError:
             with self._runs_lock:
                 del self._runs[run.run_id]
+            self.cosim.discard(run)
             raise
         rid = run.run_id
         return {"run_id": rid, "status": run.status, "queue_position": position, "scene": scene.name,
-                "keys": {leaf: self.keys.run(rid, leaf)
-                         for leaf in ("status", "state", "scalars", "cancel", "results")}}
+                "mode": "cosim" if cosim is not None else "run",
+                "keys": {**{leaf: self.keys.run(rid, leaf)
+                            for leaf in ("status", "state", "scalars", "cancel", "results")}, **cosim_keys}}
 
     def _new_run(self, scene, source: str) -> Run:
         for _ in range(16):

@@ -1,0 +1,150 @@
+"""Stepped co-simulation over zenoh (docs/protocol.md, "Co-simulation runs"): a remote
+master steps a run of a real `serve` process and gets the outputs the FMU gives
+under fmpy for the same input signal and parameters; refused and diverged steps are
+error replies, after which the run and the service go on.
+
+The service runs with one worker, so a run has all the cores' numba threads, as the
+fmpy master in this process has: same engine calls, same thread count, same result.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from sph_service.cosim import describe
+from sph_service.protocol import ProtocolError, decode_body, encode_body
+from tests.test_service import KEYS, Collector, ServiceProcess, status_json, wait_until
+
+pytest.importorskip("pythonfmu")
+from fmpy import simulate_fmu  # noqa: E402
+
+pytestmark = pytest.mark.timeout(300)
+
+SCENE = "paper_collapse"
+SETTLE = 0.06  # settling time = gate opening [s]
+STOP = 0.16  # 0.1 s of collapse
+H = 0.01  # communication step [s]
+OUTPUTS = ["sim_time", "kinetic_energy", "runout", "deposit_front", "height", "max_bottom_pressure",
+           "com_x", "com_y", "max_speed", "n_particles", "steps", "diverged"]  # fmt: skip
+
+
+def query(session, key, body=None, timeout=120.0):
+    """One reply's body, or the ProtocolError of an error reply."""
+    replies = list(session.get(key, payload=encode_body(body or {}), timeout=timeout))
+    assert len(replies) == 1, f"{key}: {len(replies)} replies"
+    reply = replies[0]
+    if reply.ok is not None:
+        return decode_body(reply.ok.payload.to_bytes())
+    err = json.loads(reply.err.payload.to_bytes())
+    exc = ProtocolError.from_body(err)
+    exc.body = err
+    raise exc
+
+
+def step(session, rid, h, **inputs):
+    return query(session, KEYS.run(rid, "step"), {"h": h, "inputs": inputs})
+
+
+def submit_cosim(svc, **parameters):
+    reply = query(svc.session, KEYS.submit, {"scene": SCENE, "mode": "cosim", "cosim": parameters})
+    assert reply["mode"] == "cosim" and set(reply["keys"]) >= {"step", "variables", "terminate"}
+    return reply["run_id"]
+
+
+@pytest.fixture(scope="module")
+def svc(tmp_path_factory):
+    s = ServiceProcess(tmp_path_factory.mktemp("cosim_service"), workers=1)
+    yield s
+    assert s.close() == 0, s.log_path.read_text()[-3000:]
+
+
+@pytest.fixture(scope="module")
+def fmu_run(tmp_path_factory):
+    from sph_service.fmu.cli import main
+
+    out = tmp_path_factory.mktemp("fmu")
+    assert main(["fmu", "build", "-o", str(out)]) == 0
+    gate = np.array([(0.0, 0.0), (SETTLE, 1.0)], dtype=[("time", np.float64), ("gate_opening", np.float64)])
+    return simulate_fmu(str(out / "SphGranular.fmu"), start_time=0.0, stop_time=STOP, output_interval=H,
+                        input=gate, start_values={"scene": SCENE, "settling_time": SETTLE})  # fmt: skip
+
+
+def test_remote_master_equals_the_fmu_under_fmpy(svc, fmu_run):
+    """fmpy's loop steps from t_n = n*H by (n+1)*H - n*H and the adapter lands on
+    t_n + h; the remote master sends the same h, so both make the same engine calls
+    and the outputs are bit-equal (JSON carries floats exactly)."""
+    statuses = Collector(svc.session, KEYS.run("*", "status"), status_json)
+    rid = submit_cosim(svc, settling_time=SETTLE)
+    assert query(svc.session, KEYS.run(rid, "variables"))["variables"] == describe()
+    rows, n = [], 0
+    while (t := n * H) < STOP - 1e-9:
+        reply = step(svc.session, rid, (n + 1) * H - t, gate_opening=1.0 if t >= SETTLE - 1e-12 else 0.0)
+        assert reply["time"] == reply["outputs"]["sim_time"]
+        rows.append([reply["outputs"][name] for name in OUTPUTS])
+        n += 1
+    remote = np.array(rows, dtype=np.float64)
+    through_fmpy = np.column_stack([fmu_run[name].astype(np.float64) for name in OUTPUTS])[1:]  # fmpy adds t = 0
+    assert remote.shape == through_fmpy.shape == (16, len(OUTPUTS))
+    assert remote[-1, OUTPUTS.index("runout")] > remote[0, OUTPUTS.index("runout")] + 0.008  # it collapsed
+    np.testing.assert_array_equal(remote, through_fmpy)
+
+    done = query(svc.session, KEYS.run(rid, "terminate"))
+    assert done["status"] == "done" and done["time"] == remote[-1, 0]
+    results = svc.client.results(rid)
+    assert results["status"] == "done" and results["final"]
+    assert set(results["files"]) == {"mcap", "rrd", "scene", "metrics"}
+    metrics = json.loads((svc.run_dir(rid) / "metrics.json").read_text())
+    assert metrics["mode"] == "cosim" and metrics["communication_steps"] == 16 and metrics["frames"] == 17
+    assert metrics["outputs"]["runout"] == remote[-1, OUTPUTS.index("runout")]
+    seen = statuses.wait(lambda items: any(s["run_id"] == rid and s["status"] == "done" for s in items),
+                         30, "status done")  # fmt: skip
+    assert [s["status"] for s in seen if s["run_id"] == rid] == ["queued", "running", "done"]
+    statuses.close()
+
+
+def test_refused_and_diverged_steps_are_error_replies_and_the_run_goes_on(svc):
+    rid = submit_cosim(svc, settling_time=0.0)
+    first = step(svc.session, rid, 0.01)
+    cases = [({"h": 0.01, "inputs": {"gate_opening": 2.0}}, "bad_request", "inputs.gate_opening", "above the maximum"),
+             ({"h": 0.01, "inputs": {"no_such": 1.0}}, "bad_request", "inputs.no_such", "not an input"),
+             ({"h": -0.01}, "bad_request", "h", "finite number > 0"),
+             ({"h": 0.01, "inputs": [1]}, "bad_request", "inputs", "table")]  # fmt: skip
+    for body, code, field, reason in cases:
+        with pytest.raises(ProtocolError) as info:
+            query(svc.session, KEYS.run(rid, "step"), body)
+        assert (info.value.error, info.value.field) == (code, field) and reason in info.value.reason
+
+    with pytest.raises(ProtocolError) as info:  # through the floor: rolled back to t = 0.01
+        step(svc.session, rid, 0.02, gravity_y=-5000.0)
+    assert info.value.error == "diverged" and "grain left the domain" in info.value.reason
+    assert info.value.body["time"] == 0.01 and info.value.body["outputs"]["diverged"] is True
+
+    again = step(svc.session, rid, 0.01, gravity_y=-9.81)  # the master changes its input and retries
+    assert again["time"] == 0.02 and again["outputs"]["diverged"] is False
+    assert first["time"] == 0.01
+    assert svc.client.info()["runs"]["running"] == 1  # the service answers other queries meanwhile
+
+    assert query(svc.session, KEYS.run(rid, "terminate"))["status"] == "done"
+    with pytest.raises(ProtocolError) as info:
+        step(svc.session, rid, 0.01)
+    assert info.value.error == "run_ended"
+    metrics = json.loads((svc.run_dir(rid) / "metrics.json").read_text())
+    assert (metrics["communication_steps"], metrics["refused_steps"], metrics["diverged_steps"]) == (2, 2, 1)  # h and inputs of the wrong form are refused before the run sees them
+
+    with pytest.raises(ProtocolError) as info:  # an ordinary run has no step
+        query(svc.session, KEYS.run("20000101T000000-000000", "step"), {"h": 0.01})
+    assert info.value.error == "not_found"
+    with pytest.raises(ProtocolError) as info:
+        query(svc.session, KEYS.submit, {"scene": SCENE, "mode": "cosim", "cosim": {"mu": "x"}})
+    assert info.value.field == "cosim.mu"
+
+
+def test_cancel_ends_a_cosim_run_cancelled(svc):
+    rid = submit_cosim(svc, settling_time=0.0)
+    step(svc.session, rid, 0.005)
+    assert svc.client.cancel(rid)["cancelled"] is True
+    final = wait_until(lambda: (s := svc.client.status(rid))["status"] == "cancelled" and s, 60, "cancelled")
+    assert final["metrics"]["communication_steps"] == 1
