@@ -29,6 +29,7 @@ from sph_service.protocol import (
     decode_body, encode_body,
 )  # fmt: skip
 from sph_service.scene import SceneError, list_shipped_scenes, load_scene
+from sph_service.service.cosim import CosimRuns, cosim_parameters
 from sph_service.service.execution import RunEnvironment, execute_run, finish, prepare_directory
 from sph_service.service.logs import log_event
 from sph_service.service.recovery import RecordingsLock, recover_runs
@@ -135,7 +136,8 @@ class Service:
             publish_queue=options.publish_queue, stopping=self.stopping, on_status=self.publish_status,
             flush_sim_interval_s=options.flush_sim_interval_s, max_run_seconds=options.max_run_seconds,
         )  # fmt: skip
-        self.pool = RunPool(options.workers, options.max_queued, lambda run: execute_run(run, self._env),
+        self.cosim = CosimRuns(self._env, lambda run: execute_run(run, self._env))
+        self.pool = RunPool(options.workers, options.max_queued, self.cosim.execute,
                             thread_init=self._init_worker)
 
     # -- life cycle -------------------------------------------------------------------
@@ -157,6 +159,7 @@ class Service:
             k.run("*", "status"): self._on_run_query,
             k.run("*", "cancel"): self._on_run_query,
             k.run("*", "results"): self._on_run_query,
+            **self.cosim.handlers(),
         }
         for key, handler in handlers.items():
             self._declared.append(self.session.declare_queryable(key, handler))
@@ -254,11 +257,13 @@ class Service:
 
     def submit(self, body: dict) -> dict:
         """Validate the scene, create the run and its directory, queue it."""
-        check_fields(body, ("scene", "overrides"))
+        check_fields(body, ("scene", "overrides", "mode", "cosim"))
         self.pool.check_accepting()
         scene, source = load_requested_scene(body)
         n = self.check_caps(scene)
+        cosim = cosim_parameters(body, scene)
         run = self._new_run(scene, source)
+        cosim_keys = self.cosim.add(run, cosim) if cosim is not None else {}
 
         def on_queued(run: Run, position: int) -> None:
             log_event("info", "run_queued", run_id=run.run_id, scene=scene.name, source=source,
@@ -270,11 +275,13 @@ class Service:
         except ProtocolError:
             with self._runs_lock:
                 del self._runs[run.run_id]
+            self.cosim.discard(run)
             raise
         rid = run.run_id
         return {"run_id": rid, "status": run.status, "queue_position": position, "scene": scene.name,
-                "keys": {leaf: self.keys.run(rid, leaf)
-                         for leaf in ("status", "state", "scalars", "cancel", "results")}}
+                "mode": "cosim" if cosim is not None else "run",
+                "keys": {**{leaf: self.keys.run(rid, leaf)
+                            for leaf in ("status", "state", "scalars", "cancel", "results")}, **cosim_keys}}
 
     def check_caps(self, scene) -> int:
         """Refuse a scene beyond the service's limits; returns its grain count."""
