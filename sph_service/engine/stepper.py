@@ -152,7 +152,7 @@ def make_stepper(spec: StepperSpec):
     O_MID = (3 ** (DIM - 1) // 2) * 3
     W0 = kernel_f_q2.py_func(KERNEL, DIM, 0.0)  # sigma_D f(0), the self term of (10)
 
-    @njit(cache=True, parallel=True, fastmath=False)
+    @njit(cache=True, parallel=True, fastmath=False, nogil=True)
     def advance(
         x, v, a, a_diss, a_fric, a_bnd, rho, p, ids,
         bx, bv, brho, bp, bsrc, bwall, n_fixed,
