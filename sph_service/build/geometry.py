@@ -163,6 +163,9 @@ def _column(scene, dim, d, s) -> Layout:
         if dim == 3 and mw.sides:
             walls.append(("front", 1, 0.0))
             walls.append(("back", 1, width))
+        if mw.floor:
+            # half a layer below the lowest layer: its ghosts continue the lattice
+            walls.append(("floor", dim - 1, 0.5 * float(x[:, -1].min())))
     # bottom row: centres at height 0, at the lattice spacing s (= d for one particle per grain)
     nbx = max(1, int(math.floor(length / s + 1e-9)))
     bxs = 0.5 * s + s * np.arange(nbx)

@@ -75,6 +75,11 @@ class MirrorWalls(_Strict):
     right: bool = Field(True, description="a wall at the far end of the channel")
     left: bool = Field(True, description="a wall at x = 0")
     sides: bool = Field(True, description="3D: walls at y = 0 and y = width")
+    floor: bool = Field(
+        False,
+        description="a mirror wall half a layer below the lowest layer (a continuum tank's floor; "
+        "use it instead of bottom_particles)",
+    )
 
 
 class BottomParticles(_Strict):
