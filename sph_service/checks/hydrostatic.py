@@ -160,7 +160,7 @@ def hydrostatic_check(
                   "axis_definition": "within d/2 of the vertical symmetry axis"},
         "delta_k": {"k": k, "printed_eq16": calibration_delta(k, sim.dim if sim.dim > 1 else 2, "printed"),
                     "eq15_at_q_1_over_k": calibration_delta(k, sim.dim if sim.dim > 1 else 2, "eq15")},
-        "sound_speed": {"used": float(sim.params[st.P_C]), "eq25_required": required_sound_speed(n_layers, d, g, k),
+        "sound_speed": {"used": float(sim.params[st.P_C]), "eq25_required": required_sound_speed(n_layers, d, g, k) if calibration_delta(k) > 0 else None,
                         "layers": n_layers},
         "grains": {"x": x[:, 0].tolist(), "y": y.tolist(), "p_mean": p_avg.tolist()},
     }  # fmt: skip
@@ -216,6 +216,6 @@ def format_report(report) -> str:
     dk = report["delta_k"]
     cs = report["sound_speed"]
     lines.append(f"  Delta(k = {dk['k']:g}): printed eq. 16 {dk['printed_eq16']:.5f}, eq. 15 at q = 1/k {dk['eq15_at_q_1_over_k']:.5f}")
-    lines.append(f"  c_s: used {cs['used']:g} m/s, eq. 25 needs {cs['eq25_required']:.2f} m/s for {cs['layers']} layers")
+    lines.append(f"  c_s: used {cs['used']:g} m/s, eq. 25 needs {cs['eq25_required'] or float('nan'):.2f} m/s for {cs['layers']} layers")
     lines.append(f"  top layer (p_ref = 0 at top centres): mean pressure {report['top_layer_mean_pressure']:.1f} Pa")
     return "\n".join(lines)
