@@ -12,6 +12,7 @@ import math
 import numpy as np
 
 from ..engine import stepper as st
+from ..engine.continuity import DENSITY_MODES
 from ..engine.kernels import DERIVATIVES, KERNELS, SUPPORT
 from ..engine.simulation import Meta, Simulation
 from ..scene.loading import SceneError
@@ -42,6 +43,7 @@ def spec_for(scene) -> st.StepperSpec:
         gate="gate" in pipe,
         relaxation="relaxation" in pipe,
         reorder_interval=scene.integrator.reorder_interval,
+        density=DENSITY_MODES[scene.integrator.density],
     )
 
 
@@ -148,7 +150,8 @@ def describe_pipeline(scene) -> str:
     ]
     for name in scene.pipeline:
         if name == "pressure":
-            lines.append(f"  pressure     density summation (10), EOS (5): c_s = {m.sound_speed} m/s, gamma = {m.gamma}")
+            how = "summation (10)" if scene.integrator.density == "summation" else "continuity, exact pair increments"
+            lines.append(f"  pressure     density {how}, EOS (5): c_s = {m.sound_speed} m/s, gamma = {m.gamma}")
         elif name == "dissipation":
             lines.append(f"  dissipation  Monaghan: mu = {scene.dissipation.mu}, eps = {scene.dissipation.eps}")
         elif name == "gravity":

@@ -25,7 +25,7 @@ EFFECTS: dict[str, Effect] = {
     for e in (
         Effect(
             "pressure",
-            "density summation (10), EOS (5) with P >= 0, pressure force (11)",
+            "density by summation (10) or continuity (integrator.density), EOS (5) with P >= 0, pressure force (11)",
             fields=("rho", "p"),
             reference="MODEL.md eq. (5), (10), (11)",
         ),

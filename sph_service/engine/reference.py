@@ -2,8 +2,9 @@
 
 Everything here is O(N^2) numpy/Python written for clarity, straight from MODEL.md:
 density summation (10), EOS (5), bottom-pressure extrapolation, mirror ghosts, the
-pressure and dissipation accelerations (11), and one kick-drift-kick step. The
-compiled stepper must agree with it to round-off.
+pressure and dissipation accelerations (11), density by continuity with exact pair
+increments (finding 5), and one kick-drift-kick step. The compiled stepper must agree
+with it to round-off.
 """
 
 from __future__ import annotations
@@ -13,8 +14,9 @@ import math
 import numpy as np
 
 from . import stepper as st
+from .continuity import CONTINUITY
 from .eos import density_from_pressure, pressure_reference
-from .kernels import SUPPORT_TOL, kernel_df, kernel_f
+from .kernels import SUPPORT, SUPPORT_TOL, kernel_df, kernel_f
 
 
 def _kf(kind, dim, q):
@@ -23,6 +25,64 @@ def _kf(kind, dim, q):
 
 def _kdf(kind, deriv, dim, q, doh):
     return kernel_df.py_func(kind, deriv, dim, q, doh)
+
+
+def continuity_kernel_reference(kind, deriv, dim, q, d_over_h):
+    """sigma_D f_c(q) = -integral_q^R sigma_D f'(q') dq' (0 beyond R): the kernel whose
+    derivative is the chosen dW/dr, by Gauss-Legendre quadrature between the kernels'
+    breakpoints (q = 1, 2), exact for their polynomial pieces."""
+    R = SUPPORT[kind]
+    if q >= R:
+        return 0.0
+    nodes, weights = np.polynomial.legendre.leggauss(8)
+    edges = [q] + [b for b in (1.0, 2.0) if q < b < R] + [R]
+    total = 0.0
+    for a, b in zip(edges[:-1], edges[1:]):
+        for t, w in zip(nodes, weights):
+            total += 0.5 * (b - a) * w * _kdf(kind, deriv, dim, 0.5 * (a + b) + 0.5 * (b - a) * t, d_over_h)
+    return -total
+
+
+def continuity_density_reference(sim, x_old, x_new, rho_old, brho_bottom_old, walls_old, walls_new):
+    """rho^{n+1} of MODEL.md finding 5, pair by pair over the union of the old and new
+    neighbours: rho_i (1 + sum_j (m / rho_j) [W_c(r_new) - W_c(r_old)]), a pair booking
+    W_c only at the ends where it exists and is inside the support. Bottom particles
+    are fixed, with ``brho_bottom_old``; a ghost is the pair (source grain, wall), with
+    its source's old density, existing at a time when its source is within H of that
+    wall (``walls_old`` / ``walls_new``)."""
+    spec = sim.spec
+    prm = sim.params
+    n, dim = x_new.shape
+    h, H, m = prm[st.P_H], prm[st.P_SUPPORT], prm[st.P_MASS]
+    doh = prm[st.P_D] / h
+    H2 = H * H * (1 + 2 * SUPPORT_TOL)
+
+    def wc(xa, xb):
+        r2 = ((xa - xb) ** 2).sum()
+        if r2 > H2:
+            return 0.0
+        return continuity_kernel_reference(spec.kernel, spec.derivative, dim, math.sqrt(r2) / h, doh) / h**dim
+
+    def images(x, walls):
+        return {(g[2], g[3]): g[0] for g in ghosts_reference(x, np.zeros_like(x), walls, H)}
+
+    old_g = images(x_old, walls_old) if spec.walls else {}
+    new_g = images(x_new, walls_new) if spec.walls else {}
+    bottom = sim.bottom if spec.bottom else np.zeros((0, dim))
+    rho = np.zeros(n)
+    for i in range(n):
+        tot = 0.0
+        for j in range(n):
+            if j != i:
+                tot += m / rho_old[j] * (wc(x_new[i], x_new[j]) - wc(x_old[i], x_old[j]))
+        for k in range(bottom.shape[0]):
+            tot += m / brho_bottom_old[k] * (wc(x_new[i], bottom[k]) - wc(x_old[i], bottom[k]))
+        for key in set(old_g) | set(new_g):
+            w_new = wc(x_new[i], new_g[key]) if key in new_g else 0.0
+            w_old = wc(x_old[i], old_g[key]) if key in old_g else 0.0
+            tot += m / rho_old[key[0]] * (w_new - w_old)
+        rho[i] = rho_old[i] * (1.0 + tot)
+    return rho
 
 
 def ghosts_reference(x, v, walls, H):
@@ -169,7 +229,8 @@ def forces_reference(sim, x=None, v=None, rho=None, p=None):
 
 
 def kdk_step_reference(sim):
-    """One kick-drift-kick step of ``sim``'s current state (forces already evaluated).
+    """One kick-drift-kick step of ``sim``'s current state (forces already evaluated;
+    walls at rest, the gate not opening within the step).
 
     Returns (x, v, rho, p, a, dt) after the step; does not modify ``sim``.
     """
@@ -180,9 +241,16 @@ def kdk_step_reference(sim):
     vmax = np.sqrt((v * v).sum(axis=1)).max()
     dt = prm[st.P_CU] * prm[st.P_D] / (prm[st.P_C] + vmax)
     v = v + 0.5 * dt * a
+    x_old = x
     x = x + dt * v
     t_new = sim.time + dt
-    rho, p, a = forces_reference(sim, x, v)
+    if sim.spec.density == CONTINUITY:
+        rho = continuity_density_reference(sim, x_old, x, sim.rho.astype(np.float64), sim.brho[: sim.n_fixed],
+                                           sim.walls, sim.walls)  # fmt: skip
+        p = pressure_reference(rho, prm[st.P_RHO0], prm[st.P_C], prm[st.P_GAMMA])
+        rho, p, a = forces_reference(sim, x, v, rho, p)
+    else:
+        rho, p, a = forces_reference(sim, x, v)
     v = v + 0.5 * dt * a
     if sim.spec.relaxation and t_new <= prm[st.P_RELAX_UNTIL]:
         v = v * math.exp(-prm[st.P_RELAX_RATE] * dt)

@@ -13,6 +13,7 @@ import numba
 import numpy as np
 
 from . import stepper as st
+from .continuity import CONTINUITY
 from .eos import specific_internal_energy
 from .neighbours import Grid
 from .observer import Frame, Wall
@@ -101,6 +102,9 @@ class Simulation:
         self.tmp_sca = np.zeros(n, dtype=f)
         self.tmp_id = np.zeros(n, dtype=np.int64)
         self.bin_acc = np.zeros((max(n_fixed, 1), 5), dtype=np.float64)
+        # density by continuity: each grain's old sum T of the exact pair increments
+        continuity = spec.pressure and spec.density == CONTINUITY
+        self.cont_t = np.zeros(n if continuity else 0, dtype=f)
         # the grains' x (and u, rho, p) in cell order, for the neighbour loops
         self._xs = np.zeros((n, dim), dtype=f)
         self._vs = np.zeros((n if spec.dissipation else 0, dim), dtype=f)
@@ -145,7 +149,7 @@ class Simulation:
             self.walls, self.params, self.dom_lo, self.dom_hi,
             g.origin, 1.0 / g.cell, g.shape, g.strides, g.offsets,
             self.cell_of, self.cell_start, self.order, self.bcell_of, self.bcell_start, self.border,
-            self.tmp_vec, self.tmp_sca, self.tmp_id, self.bin_acc,
+            self.tmp_vec, self.tmp_sca, self.tmp_id, self.bin_acc, self.cont_t,
             self._xs, self._vs, self._rs, self._ps, self._pos_of, self._flag,
             self.clock, self.acc, self.status, float(t_end), int(max_steps),
         )  # fmt: skip
@@ -293,7 +297,12 @@ class Simulation:
         )  # fmt: skip
 
     # ------------------------------------------------------------------ state
-    _STATE_ARRAYS = ("x", "v", "a", "a_diss", "a_bnd", "rho", "p", "ids", "walls", "params", "clock", "acc")
+    _STATE_ARRAYS = ("x", "v", "a", "a_diss", "a_bnd", "rho", "p", "ids", "walls", "params", "clock", "acc",
+                     "brho", "cont_t")  # fmt: skip
+    #: state of density by continuity (the bottom particles' densities weigh the next
+    #: step's pair increments): files written before it lack them, and summation
+    #: scenes recompute them every step
+    _OPTIONAL_STATE = ("brho", "cont_t")
 
     def save(self, path) -> None:
         """Write the whole engine state to ``path`` (.npz). Restoring it into a
@@ -312,6 +321,8 @@ class Simulation:
                 raise ValueError(f"state file version {int(z['version'])}, expected {STATE_VERSION}")
             for k in self._STATE_ARRAYS:
                 cur = getattr(self, k)
+                if k not in z and (k in self._OPTIONAL_STATE and not self.cont_t.size):
+                    continue
                 new = z[k]
                 if new.shape != cur.shape or new.dtype != cur.dtype:
                     raise ValueError(f"state file: {k} has shape {new.shape} {new.dtype}, scene needs {cur.shape} {cur.dtype}")

@@ -12,7 +12,9 @@ Per step (MODEL.md "Time integration"), with dt = C_u d / (c_s + max|u|):
     u <- u + a dt/2             (kick; the work of each force family is booked)
     x <- x + u dt               (drift; wall-crossing and domain checks)
     walls and gate move         (mirror ghosts are rebuilt at the new positions)
-    rho_i = sum_j m W_ij        (10), ghosts and bottom particles included
+    rho_i = sum_j m W_ij        (10), ghosts and bottom particles included; or, with
+                                density "continuity", each pair's increment integrated
+                                exactly over the step (MODEL.md 5, engine/continuity.py)
     P_i = EOS(rho_i)            (5); bottom P extrapolated from the grains above
     a_i = -sum_j m [(P_i+P_j)/(rho_i rho_j) + Pi_ij] grad_i W_ij + g    (11)
     u <- u + a dt/2             (kick)
@@ -32,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
+from .continuity import CONTINUITY, continuity_density, continuity_memory
 from .eos import density_from_pressure, pressure
 from .kernels import COMPOSITE, DERIV_COMPOSITE, SUPPORT_TOL, kernel_df, kernel_f
 from .neighbours import build_cell_list, cell_index
@@ -104,6 +107,7 @@ class StepperSpec:
     relaxation: bool
     friction: bool = False
     reorder_interval: int = 16
+    density: int = 0  # continuity.SUMMATION (10) or continuity.CONTINUITY
 
 
 @functools.lru_cache(maxsize=None)
@@ -123,6 +127,7 @@ def make_stepper(spec: StepperSpec):
     RELAX = spec.relaxation
     FRICTION = spec.friction
     REORDER = spec.reorder_interval
+    CONT = spec.pressure and spec.density == CONTINUITY
 
     @njit(cache=True, parallel=True, fastmath=False)
     def advance(
@@ -132,7 +137,7 @@ def make_stepper(spec: StepperSpec):
         walls, params, dom_lo, dom_hi,
         origin, inv_cell, shape, strides, offsets,
         cell_of, cell_start, order, bcell_of, bcell_start, border,
-        tmp_vec, tmp_sca, tmp_id, bin_acc,
+        tmp_vec, tmp_sca, tmp_id, bin_acc, cont_t,
         xs, vs, rs, ps, pos_of, flag,
         clock, acc, status, t_end, max_steps,
     ):  # fmt: skip
@@ -280,6 +285,11 @@ def make_stepper(spec: StepperSpec):
                         tmp_sca[s] = p[order[s]]
                     for s in prange(n):
                         p[s] = tmp_sca[s]
+                    if CONT:
+                        for s in prange(n):
+                            tmp_sca[s] = cont_t[order[s]]
+                        for s in prange(n):
+                            cont_t[s] = tmp_sca[s]
                 for s in prange(n):
                     tmp_id[s] = ids[order[s]]
                 for s in prange(n):
@@ -324,7 +334,10 @@ def make_stepper(spec: StepperSpec):
             # contiguous range of the cell-ordered grains. A row holding boundary
             # particles is walked cell by cell, grains then boundary, the order of
             # the sums being that of a cell-by-cell walk either way.
-            if PRESSURE and params[P_FROZEN_DENSITY] == 0.0:
+            # With continuity the summation only gives the density at step 0.
+            frozen = params[P_FROZEN_DENSITY] != 0.0
+            summed = not frozen and (not CONT or (step == 0 and not initialised))
+            if PRESSURE and summed:
                 for si in prange(n):
                     i = order[si]
                     ci = cell_of[i]
@@ -354,6 +367,12 @@ def make_stepper(spec: StepperSpec):
                     p[i] = pressure(rho[i], rho0, c2, gamma)
                     rs[si] = rho[i]
                     ps[si] = p[i]
+            if CONT and not frozen and not summed:
+                continuity_density(
+                    KERNEL, DERIV, DIM, BOUNDARY, n, m, rho0, c2, gamma, H2, h, d_over_h,
+                    rho, p, cont_t, rs, ps, tmp_sca, xs, order, cell_of, cell_start, offsets,
+                    bx, brho, bsrc, n_fixed, n_b, bcell_start, border,
+                )  # fmt: skip
             if PRESSURE:
                 # ---- bottom particles: pressure extrapolated from the grains above --
                 if BOTTOM_ON:
@@ -366,11 +385,17 @@ def make_stepper(spec: StepperSpec):
                 for k in range(n_fixed, n_b):
                     brho[k] = rho[bsrc[k]]
                     bp[k] = p[bsrc[k]]
-                if params[P_FROZEN_DENSITY] != 0.0:
+                if frozen:
                     for s in prange(n):
                         j = order[s]
                         rs[s] = rho[j]
                         ps[s] = p[j]
+            if CONT:
+                # the old sum T of the next step's exact pair increments
+                continuity_memory(
+                    KERNEL, DERIV, DIM, BOUNDARY, n, m, H2, h, d_over_h, cont_t, rs, xs, order,
+                    cell_of, cell_start, offsets, bx, brho, bcell_start, border,
+                )  # fmt: skip
 
             # ---- accelerations (11), with the divergence checks ------------------
             n_bad = 0

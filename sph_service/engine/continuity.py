@@ -1,0 +1,163 @@
+"""Density by continuity, each pair's increment integrated exactly over the step.
+
+MODEL.md, finding 5 (second variant). The continuity form paired with the momentum
+equation (11),
+
+    d rho_i / dt = rho_i sum_j (m_j / rho_j) u_ij . grad_i W_ij,
+
+makes the semi-discrete system conservative for *any* radial derivative dW/dr: the
+power the pressure forces put into the grains is exactly the rate at which the
+internal energy sum_i m e(rho_i) grows. The gradient it uses must be that of the
+momentum equation, and dW/dr is the derivative of another kernel W_c,
+
+    W_c(q) = - integral_q^R (dW/dq') dq'   inside the support,  0 outside,
+
+so that u_ij . grad_i W_ij = d W_c(r_ij) / dt. For the paper's composite derivative
+(eq. 15) with a = d/h this is
+
+    W_c = (9 B_D / (4 h^D)) [a^2 (1 - q) + (2/3 - a) (1 - q^2)]
+
+-- at h = d, W_c = (3 B_2 / (4 h^2)) (1 - q)(2 - q) in 2D, about 3.6 W near contact.
+For the analytic derivative W_c = W; for Mueller's kernel (poly6 density, spiky
+gradient) W_c is the spiky kernel.
+
+**Exact pair increments.** Over a drift the positions move on straight lines, so the
+integral of u_ij . grad W_ij dt over the step is W_c(r_new) - W_c(r_old) exactly, and
+
+    rho_i^{n+1} = rho_i^n [1 + sum_j (m_j / rho_j^n) (W_c(r_ij^{n+1}) - W_c(r_ij^n))],
+
+the sum running over the union of the old and the new neighbours (a pair entering or
+leaving the support mid-step books only the part inside it, which W_c = 0 outside
+does by itself). Since W_c vanishes outside the support, the sum splits into two
+ordinary neighbour sums, each over one time's neighbours only:
+
+    S_i^new = sum_j (m_j / rho_j^n) W_c(r_ij^{n+1}),   T_i^n = sum_j (m_j / rho_j^n) W_c(r_ij^n),
+
+and rho_i^{n+1} = rho_i^n (1 + S_i^new - T_i^n). T^n is computed at the end of the
+previous force evaluation, with the cell list of that time; S^new with the new cell
+list. Neither misses a pair, whatever the grains moved. T is part of the state
+(``Simulation.cont_t``), permuted with the grains.
+
+Boundary particles count as neighbours j: a bottom particle with the density of its
+extrapolated pressure, a mirror ghost with its source grain's density; a ghost that
+disappears (gate removed, grain away from the wall) books -W_c(r_old) like any pair
+that leaves the support.
+
+**Initial density** is the summation (10) at step 0; from the first step on the density
+is a memory. A grain with no neighbour keeps its density (MODEL.md 5: above rho0 it
+carries pressure into its next contact). A non-positive density (a step far too large)
+is set to NaN so that the stepper's divergence check stops the run.
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit, prange
+
+from .eos import pressure
+from .kernels import COMPOSITE, DERIV_COMPOSITE, MULLER, kernel_f, spline_sigma
+
+SUMMATION, CONTINUITY = 0, 1
+DENSITY_MODES = {"summation": SUMMATION, "continuity": CONTINUITY}
+
+
+@njit(cache=True)
+def kernel_wc(kind, deriv, dim, q, d_over_h):
+    """sigma_D f_c(q) with W_c(r) = kernel_wc / h^D: the kernel whose radial derivative
+    is :func:`~sph_service.engine.kernels.kernel_df` (zero outside the support)."""
+    if kind == COMPOSITE and deriv == DERIV_COMPOSITE:
+        if q >= 1.0:
+            return 0.0
+        a = d_over_h
+        return (9.0 * spline_sigma(dim) / 4.0) * (a * a * (1.0 - q) + (2.0 / 3.0 - a) * (1.0 - q * q))
+    if kind == MULLER:
+        # the spiky kernel, whose gradient Mueller et al. use for the forces
+        if q >= 1.0:
+            return 0.0
+        sg = 2.0 if dim == 1 else (10.0 / math.pi if dim == 2 else 15.0 / math.pi)
+        t = 1.0 - q
+        return sg * t * t * t
+    return kernel_f(kind, dim, q)
+
+
+@njit(cache=True)
+def _wc_sum(kind, deriv, dim, boundary, si, xs, rho_s, bx, brho, cell_of_i, cell_start, offsets,
+            bcell_start, border, H2, h, d_over_h):  # fmt: skip
+    """sum_j sigma f_c(q_ij) / rho_j over grain si's neighbours: the other grains (cell
+    order ``xs``, densities ``rho_s``) and the boundary particles (``bx``, ``brho``)."""
+    xi0 = xs[si, 0]
+    xi1 = xs[si, 1] if dim > 1 else 0.0
+    xi2 = xs[si, 2] if dim > 2 else 0.0
+    acc = 0.0
+    # three consecutive cells along axis 0 are one contiguous range of either list
+    for o in range(0, offsets.shape[0], 3):
+        cc = cell_of_i + offsets[o]
+        for s in range(cell_start[cc], cell_start[cc + 3]):
+            if s == si:
+                continue
+            r2 = _dist2(dim, xi0, xi1, xi2, xs, s)
+            if r2 <= H2:
+                acc += kernel_wc(kind, deriv, dim, math.sqrt(r2) / h, d_over_h) / rho_s[s]
+        if boundary:
+            for t in range(bcell_start[cc], bcell_start[cc + 3]):
+                j = border[t]
+                r2 = _dist2(dim, xi0, xi1, xi2, bx, j)
+                if r2 <= H2:
+                    acc += kernel_wc(kind, deriv, dim, math.sqrt(r2) / h, d_over_h) / brho[j]
+    return acc
+
+
+@njit(cache=True, inline="always")
+def _dist2(dim, xi0, xi1, xi2, xj, j):
+    dx = xi0 - xj[j, 0]
+    r2 = dx * dx
+    if dim > 1:
+        dx = xi1 - xj[j, 1]
+        r2 += dx * dx
+    if dim > 2:
+        dx = xi2 - xj[j, 2]
+        r2 += dx * dx
+    return r2
+
+
+@njit(cache=True, parallel=True)
+def continuity_density(kind, deriv, dim, boundary, n, m, rho0, c2, gamma, H2, h, d_over_h,
+                       rho, p, cont_t, rs, ps, rho_old_s, xs, order, cell_of, cell_start, offsets,
+                       bx, brho, bsrc, n_fixed, n_b, bcell_start, border):  # fmt: skip
+    """rho^{n+1} = rho^n (1 + S^new - T^n) at the new positions, then P (5).
+
+    ``xs``: the new positions in cell order; ``order[s]``: the grain at cell position s.
+    Reads ``rho`` (start of the step), ``cont_t`` (T^n) and the bottom particles'
+    ``brho`` (start of the step); sets the ghosts' ``brho`` to their sources' density at
+    the start of the step; writes ``rho``, ``p`` and their cell-ordered copies ``rs``,
+    ``ps``. ``rho_old_s`` is scratch (the start-of-step densities in cell order).
+    """
+    for s in prange(n):
+        rho_old_s[s] = rho[order[s]]
+    for k in range(n_fixed, n_b):
+        brho[k] = rho[bsrc[k]]
+    scale = m / h**dim
+    for si in prange(n):
+        i = order[si]
+        s_new = scale * _wc_sum(kind, deriv, dim, boundary, si, xs, rho_old_s, bx, brho, cell_of[i], cell_start,
+                                offsets, bcell_start, border, H2, h, d_over_h)  # fmt: skip
+        r = rho[i] * (1.0 + s_new - cont_t[i])
+        if not (r > 0.0):
+            r = math.nan
+        rho[i] = r
+        p[i] = pressure(r, rho0, c2, gamma)
+        rs[si] = r
+        ps[si] = p[i]
+
+
+@njit(cache=True, parallel=True)
+def continuity_memory(kind, deriv, dim, boundary, n, m, H2, h, d_over_h, cont_t, rs, xs, order,
+                      cell_of, cell_start, offsets, bx, brho, bcell_start, border):  # fmt: skip
+    """T_i = sum_j (m / rho_j) W_c(r_ij) at the current positions and densities (``rs``
+    in cell order; boundary densities ``brho`` already set): the next step's old sum."""
+    scale = m / h**dim
+    for si in prange(n):
+        i = order[si]
+        cont_t[i] = scale * _wc_sum(kind, deriv, dim, boundary, si, xs, rs, bx, brho, cell_of[i], cell_start,
+                                    offsets, bcell_start, border, H2, h, d_over_h)  # fmt: skip

@@ -1,0 +1,173 @@
+"""Density by continuity with exact pair increments (MODEL.md finding 5).
+
+The compiled passes against the pair-by-pair reference (union of old and new
+neighbours, ghosts matched by source and wall), the kernel W_c they integrate, and
+the energy behaviour that is the reason for the option.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from sph_service.engine import kernels as K
+from sph_service.engine import stepper as st
+from sph_service.engine.continuity import kernel_wc
+from sph_service.engine.reference import (
+    continuity_density_reference,
+    continuity_kernel_reference,
+    forces_reference,
+    kdk_step_reference,
+)
+
+from ._scenes import cluster, sim_of
+
+CASES = [(kind, deriv) for kind in K.KERNELS for deriv in ("analytic", "composite") if kind == "composite" or deriv == "analytic"]
+
+
+@pytest.mark.parametrize("kind,deriv", CASES)
+@pytest.mark.parametrize("dim", [1, 2, 3])
+@pytest.mark.parametrize("k", [1.0, 1.3])
+def test_wc_is_the_kernel_of_the_chosen_derivative(kind, deriv, dim, k):
+    """W_c(q) = -int_q^R dW/dq' dq' (closed form against Gauss-Legendre quadrature of
+    kernel_df, 1e-12), and W_c = W where dW/dr is W's own derivative."""
+    kk, dv = K.KERNELS[kind], K.DERIVATIVES[deriv]
+    R = K.SUPPORT[kk]
+    for q in np.linspace(0.0, 1.1 * R, 23):
+        got = kernel_wc.py_func(kk, dv, dim, q, 1.0 / k)
+        ref = continuity_kernel_reference(kk, dv, dim, q, 1.0 / k)
+        assert got == pytest.approx(ref, rel=1e-12, abs=1e-12)
+        if deriv == "analytic" and kind != "muller":
+            assert got == pytest.approx(K.kernel_f.py_func(kk, dim, q), rel=1e-12, abs=1e-12)
+
+
+def test_composite_wc_closed_form_at_h_equal_d():
+    """h = d, 2D: W_c = (3 B_2 / (4 h^2)) (1 - q)(2 - q); at 3 % overlap (q = 0.97) it is
+    about 3.6 W (MODEL.md 5)."""
+    b = K.COMPOSITE_B[1]
+    q = np.linspace(0.0, 1.0, 11)
+    got = np.array([kernel_wc.py_func(K.COMPOSITE, K.DERIV_COMPOSITE, 2, x, 1.0) for x in q])
+    np.testing.assert_allclose(got, 0.75 * b * (1 - q) * (2 - q), rtol=1e-13, atol=1e-15)
+    near = 0.97
+    w = K.kernel_f.py_func(K.COMPOSITE, 2, near)
+    ratio = kernel_wc.py_func(K.COMPOSITE, K.DERIV_COMPOSITE, 2, near, 1.0) / w
+    assert 3.0 < ratio < 4.0
+
+
+def _collapse(deriv="composite", **over):
+    return sim_of("paper_collapse", kernel__derivative=deriv, integrator__density="continuity",
+                  geometry__layers=4, geometry__per_layer=5, geometry__jitter=0.15,
+                  geometry__channel_length=0.2, **over)  # fmt: skip
+
+
+def by_id(ids, arr):
+    out = np.empty_like(arr)
+    out[ids] = arr
+    return out
+
+
+@pytest.mark.parametrize("deriv", ["composite", "analytic"])
+def test_steps_match_reference_with_pairs_crossing_the_support(deriv):
+    """Three steps, each against the reference. c_s = 0.5 m/s and random
+    speeds of 0.3 m/s (C_u = 0.6) move grains ~0.1 d a step: pairs enter and leave the support
+    (and ghosts appear and vanish) within a step, which the reference books pair by pair."""
+    sim = _collapse(deriv)
+    rng = np.random.default_rng(3)
+    sim.x[:] *= 1 - 0.03
+    sim.initialise()
+    sim.params[st.P_C] = 0.5
+    sim.params[st.P_CU] = 0.6
+    sim.v[:] = rng.normal(0.0, 0.3, sim.v.shape)
+    sim.refresh_forces()
+    H = sim.params[st.P_SUPPORT]
+    crossings = 0
+    for _ in range(3):
+        ids0 = sim.ids.copy()
+        x0 = sim.x.copy()
+        x, v, rho, p, a, dt = kdk_step_reference(sim)
+        d_old = np.linalg.norm(x0[:, None] - x0[None], axis=-1) <= H
+        d_new = np.linalg.norm(x[:, None] - x[None], axis=-1) <= H
+        crossings += int((d_old != d_new).sum())
+        sim.advance_to(1e3, max_steps=1)
+        np.testing.assert_allclose(by_id(sim.ids, sim.rho), by_id(ids0, rho), rtol=1e-12)
+        np.testing.assert_allclose(by_id(sim.ids, sim.x), by_id(ids0, x), rtol=1e-13)
+        np.testing.assert_allclose(by_id(sim.ids, sim.a), by_id(ids0, a), rtol=1e-8, atol=1e-8 * np.abs(a).max())
+    assert crossings > 20
+
+
+def test_vanishing_ghosts_book_their_old_share():
+    """The gate removed within the step: the grains beside it lose their ghosts'
+    W_c(r_old) share, as the reference computes with the walls before and after."""
+    sim = _collapse(gate__open_time=0.0)
+    sim.x[:] *= 1 - 0.03
+    sim.x[:, 0] += 0.006  # the right column of grains within H/2 of the gate: ghosts in reach
+    sim.initialise()
+    walls0 = sim.walls.copy()
+    x0, rho0, brho0 = sim.x.astype(float).copy(), sim.rho.astype(float).copy(), sim.brho[: sim.n_fixed].copy()
+    ids0 = sim.ids.copy()
+    sim.advance_to(1e3, max_steps=1)
+    assert sim.walls[sim.meta.gate_index, st.W_ACTIVE] == 0.0
+    x_new = by_id(sim.ids, sim.x)[ids0]  # the engine's new positions, in the old memory order
+    ref = continuity_density_reference(sim, x0, x_new, rho0, brho0, walls0, sim.walls)
+    np.testing.assert_allclose(by_id(sim.ids, sim.rho), by_id(ids0, ref), rtol=1e-12)
+    near = x0[:, 0] > walls0[sim.meta.gate_index, st.W_POS] - 0.5 * sim.params[st.P_SUPPORT]
+    assert near.sum() >= 2 and np.all(ref[near] < rho0[near])
+
+
+def test_density_is_state_reordered_with_the_grains_and_restored(tmp_path):
+    """The density and the old sum T travel with the grains: after the grains' memory
+    order is shuffled, the step that re-sorts them into cell order (every 16th) still
+    matches the reference, and a saved state continues bit for bit."""
+    sim = _collapse(gate__open_time=0.01)
+    rng = np.random.default_rng(5)
+    sim.initialise()
+    sim.v[:] = rng.normal(0.0, 0.5, sim.v.shape)
+    sim.refresh_forces()
+    sim.advance_to(1e3, max_steps=16)
+    perm = rng.permutation(sim.n)
+    for name in ("x", "v", "a", "a_diss", "a_bnd", "rho", "p", "ids", "cont_t"):  # the per-grain state
+        arr = getattr(sim, name)
+        arr[:] = arr[perm]
+    ids0 = sim.ids.copy()
+    x, v, rho, p, a, dt = kdk_step_reference(sim)
+    sim.advance_to(1e3, max_steps=1)
+    assert not np.array_equal(sim.ids, ids0)  # this step did permute the grains
+    np.testing.assert_allclose(by_id(sim.ids, sim.rho), by_id(ids0, rho), rtol=1e-12)
+    sim.save(tmp_path / "s.npz")
+    sim.advance_to(0.03)
+    c = _collapse(gate__open_time=0.01)
+    c.restore(tmp_path / "s.npz")
+    c.advance_to(0.03)
+    for k in ("x", "v", "rho", "p", "cont_t", "ids"):
+        np.testing.assert_array_equal(getattr(sim, k), getattr(c, k))
+
+
+def test_initial_density_is_the_summation():
+    sim = _collapse()
+    sim.x[:] *= 1 - 0.03
+    sim.initialise()
+    rho, _, _ = forces_reference(sim)
+    np.testing.assert_allclose(sim.rho, rho, rtol=1e-12)
+
+
+def _drift(deriv, courant, t_end=0.05):
+    # MODEL.md finding 2's cluster: 7 x 7, compressed 3 %, jittered, no gravity, no damping.
+    # It flies apart within 0.05 s (about 1000 steps at C_u = 0.2), after which its grains
+    # no longer touch and the energy no longer changes.
+    sim = cluster(derivative=deriv, box=12.0, integrator={"density": "continuity", "courant": courant})
+    sim.initialise()
+    e0 = sim.energy()["total"]
+    sim.advance_to(t_end)
+    return (sim.energy()["total"] - e0) / e0
+
+
+@pytest.mark.parametrize("deriv,bound", [("composite", 0.03), ("analytic", 0.01)])
+def test_continuity_conserves_energy_and_the_error_shrinks_with_the_step(deriv, bound):
+    """The closed, undamped cluster flying apart. Measured |dE|/E0 at C_u = 0.2 / 0.1 /
+    0.05: composite derivative +1.8 % / -0.6 % / -0.14 % (with summation: +27 % at every
+    step, MODEL.md found +138 % on its cluster), analytic -0.7 % / -0.17 % / -0.04 %. So:
+    below the bound at C_u = 0.2 and smaller at C_u = 0.1 -- a step error, not a bias."""
+    big = _drift(deriv, 0.2)
+    small = _drift(deriv, 0.1)
+    assert abs(big) < bound
+    assert abs(small) < abs(big)
