@@ -19,6 +19,8 @@ Procedure, stated so that a reader can repeat it:
    ``axis`` = grains within d/2 of the vertical symmetry axis; ``all`` = every grain.
    Reported: maximum relative error per zone beside the paper's 22 % (corner) and 5 %
    (axis), and the rms relative error over all grains.
+5. The free-surface density: the top layer's time-averaged density against rho0 (a
+   kernel reaching beyond one grain misses mass there; the composite kernel does not).
 """
 
 from __future__ import annotations
@@ -61,10 +63,12 @@ def hydrostatic_check(
     ke_tol=1e-4,
     p_tol=0.02,
     progress=None,
+    sim=None,
 ) -> dict:
     """Run the check on ``scene``; return the report (JSON-able); write JSON and PNG to
-    ``out_dir`` if given. Times in s, tolerances dimensionless (see module docstring)."""
-    sim = build_simulation(scene)
+    ``out_dir`` if given. Times in s, tolerances dimensionless (see module docstring).
+    ``sim``: a Simulation built from ``scene`` to use (and leave settled) instead of a new one."""
+    sim = sim if sim is not None else build_simulation(scene)
     if not (sim.spec.gravity and sim.spec.pressure):
         raise ValueError("effects: the hydrostatic check needs 'gravity' and 'pressure'")
     if sim.meta.gate_index >= 0:
@@ -80,21 +84,24 @@ def hydrostatic_check(
     sim.initialise()
 
     def window_mean():
+        """Time-averaged pressure and density of each grain (by id) over one window."""
         t0 = sim.time
         acc = np.zeros(sim.n)
+        acc_rho = np.zeros(sim.n)
         ke_max = 0.0
         for k in range(1, samples + 1):
             sim.advance_to(t0 + window * k / samples)
             acc[sim.ids] += sim.p
+            acc_rho[sim.ids] += sim.rho
             ke_max = max(ke_max, sim.energy()["kinetic"])
-        return acc / samples, ke_max
+        return acc / samples, acc_rho / samples, ke_max
 
     sim.advance_to(min_settle)
-    prev, _ = window_mean()
+    prev, _, _ = window_mean()
     stationary = False
     history = []
     while sim.time < max_settle:
-        cur, ke_max = window_mean()
+        cur, _, ke_max = window_mean()
         change = float(np.sqrt(np.mean((cur - prev) ** 2)) / p_scale)
         history.append({"t": sim.time, "ke_max": ke_max, "ke_rel": ke_max / ke_scale, "p_change": change})
         if progress:
@@ -104,7 +111,7 @@ def hydrostatic_check(
             stationary = True
             break
     settled_at = sim.time
-    p_avg, ke_max = window_mean()
+    p_avg, rho_avg, ke_max = window_mean()
 
     x = np.empty_like(sim.x, dtype=np.float64)
     x[sim.ids] = sim.x
@@ -145,6 +152,8 @@ def hydrostatic_check(
     report = {
         "scene": scene.name,
         "n_particles": sim.n,
+        "rho0": rho0,
+        "g": g,
         "stationary": stationary,
         "criterion": f"window {window} s: max KE < {ke_tol:g} N m g d and rms change of window-mean pressure < {p_tol:g} rho0 g d",
         "settled_at": settled_at,
@@ -155,6 +164,11 @@ def hydrostatic_check(
         "paper": {"corner_max_rel_error": PAPER_CORNER_ERROR, "axis_max_rel_error": PAPER_AXIS_ERROR},
         "surfaces": report_surfaces,
         "top_layer_mean_pressure": float(p_avg[top_layer].mean()),
+        "free_surface_density": {
+            "top_layer_mean_rel_error": float(rho_avg[top_layer].mean() / rho0 - 1.0),
+            "top_layer_max_abs_rel_error": float(np.abs(rho_avg[top_layer] / rho0 - 1.0).max()),
+            "definition": "time-averaged density of the top layer's grains against rho0",
+        },
         "zones": {"corner": int(corner.sum()), "axis": int(axis.sum()),
                   "corner_definition": "within 0.75 d of a side wall in the two lowest layers",
                   "axis_definition": "within d/2 of the vertical symmetry axis"},

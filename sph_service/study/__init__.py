@@ -1,0 +1,1 @@
+"""Studies that measure the engine: what accuracy costs in time (``accuracy``)."""
