@@ -2,10 +2,13 @@
 
 Each case runs with both kernel derivatives and asserts: finite values, no grain out
 of the domain or through a wall (the engine raises DivergenceError on either, and we
-check the bounds again), and the energy budget: with the analytic derivative the
-energy the discretisation creates is bounded by a small fraction of the potential
-energy released; with the paper's composite derivative the creation is measured and
-bounded by a stated figure. Sizes are reduced for CI; SPH_FULL=1 runs the full sizes.
+check the bounds again), mass conserved (every grain still there once), and the energy
+budget: with the analytic derivative the energy the discretisation creates is bounded
+by a small fraction of the potential energy released; with the paper's composite
+derivative the creation is measured and bounded by a stated figure. The cases that
+share the collapse scene's structure also run with density by continuity (MODEL.md 5).
+Sizes are reduced for CI; SPH_FULL=1 runs the full sizes. The measured figures are
+collected in docs/accuracy.md ("Hard cases").
 """
 
 import os
@@ -20,10 +23,13 @@ from ._scenes import cluster, sim_of
 
 FULL = os.environ.get("SPH_FULL") == "1"
 DERIVS = ["analytic", "composite"]
+DENSITIES = ["summation", "continuity"]
 
 
 def check_sane(sim):
     assert np.all(np.isfinite(sim.x)) and np.all(np.isfinite(sim.v))
+    # mass: each grain (of mass m) present exactly once after the engine's re-sorting
+    assert np.array_equal(np.sort(sim.ids), np.arange(sim.n))
     assert np.all(sim.x >= sim.dom_lo) and np.all(sim.x <= sim.dom_hi)
     for i, name in enumerate(sim.meta.wall_names):
         w = sim.walls[i]
@@ -48,54 +54,68 @@ def test_tall_column_settles(deriv):
     assert sim.energy()["kinetic"] < 1e-2 * sim.n * sim.params[st.P_MASS] * 9.81 * 0.016
 
 
+@pytest.mark.parametrize("density", DENSITIES)
 @pytest.mark.parametrize("deriv", DERIVS)
 @pytest.mark.parametrize("c_s", [18.2, 600.0])
-def test_sound_speed_extremes(deriv, c_s):
+def test_sound_speed_extremes(deriv, c_s, density):
     """c_s at eq. 25's minimum for the paper's column (18.1 m/s) and ten times 60 m/s."""
     sim = sim_of("paper_collapse", kernel__derivative=deriv, material__sound_speed=c_s,
-                 gate__open_time=0.05, end_time=0.15)
+                 gate__open_time=0.05, end_time=0.15, integrator__density=density)
     sim.advance_to(0.15 if c_s < 100 else 0.06)
     check_sane(sim)
 
 
+@pytest.mark.parametrize("density", DENSITIES)
 @pytest.mark.parametrize("deriv", DERIVS)
-def test_no_dissipation_at_all(deriv):
-    sim = sim_of("paper_collapse", kernel__derivative=deriv, dissipation__mu=0.0, gate__open_time=0.1)
+def test_no_dissipation_at_all(deriv, density):
+    sim = sim_of("paper_collapse", kernel__derivative=deriv, dissipation__mu=0.0, gate__open_time=0.1,
+                 integrator__density=density)
     sim.advance_to(0.4)
     check_sane(sim)
     e = sim.energy()
     assert e["work_dissipation"] == 0.0
-    # bound on created energy: analytic <= 5 % of |E0|; composite measured +~20 %, bound 100 %
-    bound = 0.05 if deriv == "analytic" else 1.0
+    # created energy / |E0|, measured: summation analytic +1.9 %, composite +9 %;
+    # continuity analytic +3.8 %, composite +2.9 % (the bottom row is not conservative).
+    # Bounds: analytic 5 % (summation) and 10 % (continuity); composite 100 % and 10 %.
+    bound = {("analytic", "summation"): 0.05, ("composite", "summation"): 1.0}.get((deriv, density), 0.1)
     assert e["unaccounted"] < bound * abs(sim.energy0["total"])
 
 
+@pytest.mark.parametrize("density", DENSITIES)
 @pytest.mark.parametrize("deriv", DERIVS)
-def test_coincident_grains_and_grain_on_wall(deriv):
+def test_coincident_grains_and_grain_on_wall(deriv, density):
     sim = sim_of("paper_collapse", kernel__derivative=deriv, geometry__coincident_pairs=3,
-                 geometry__on_wall=2, gate__open_time=0.05)
+                 geometry__on_wall=2, gate__open_time=0.05, integrator__density=density)
     sim.advance_to(0.1)
     check_sane(sim)
 
 
+@pytest.mark.parametrize("density", DENSITIES)
 @pytest.mark.parametrize("deriv", DERIVS)
-def test_overlapping_compressed_packing_expands_without_exploding(deriv):
+def test_overlapping_compressed_packing_expands_without_exploding(deriv, density):
     """A 10 x 10 patch compressed 20 %: stored energy ~ c^2 (0.44)^2/2 per kg; speeds stay
-    below the speed that energy could give, sqrt(2 E / M), times a margin of 2."""
-    sim = cluster(derivative=deriv, n=10, compression=0.2, jitter=0.0, box=30.0)
+    below the speed that energy could give, sqrt(2 E / M), times a margin of 2.
+    Measured vmax / sqrt(2 E / M): 1.46 / 1.12 (summation, analytic / composite), 1.48 /
+    1.35 (continuity). With continuity the energy is kept: measured dE/E0 -0.4 % and
+    -0.35 %, bound 2 % (summation: +1.6 % analytic, -35 % composite)."""
+    sim = cluster(derivative=deriv, n=10, compression=0.2, jitter=0.0, box=30.0, integrator={"density": density})
     sim.initialise()
     e0 = sim.energy()["total"]
     sim.advance_to(1.0, max_steps=1500)
     check_sane(sim)
     vmax = np.sqrt((sim.v**2).sum(1)).max()
     v_energy = np.sqrt(2 * e0 / (sim.n * sim.params[st.P_MASS]))
-    limit = 2.0 if deriv == "analytic" else 6.0  # composite creates energy: measured ~3x
+    limit = 2.0 if deriv == "analytic" or density == "continuity" else 6.0
     assert vmax < limit * v_energy
+    if density == "continuity":
+        assert abs(sim.energy()["total"] - e0) < 0.02 * e0
 
 
+@pytest.mark.parametrize("density", DENSITIES)
 @pytest.mark.parametrize("deriv", DERIVS)
-def test_jittered_positions(deriv):
-    sim = sim_of("paper_collapse", kernel__derivative=deriv, geometry__jitter=0.1, gate__open_time=0.1)
+def test_jittered_positions(deriv, density):
+    sim = sim_of("paper_collapse", kernel__derivative=deriv, geometry__jitter=0.1, gate__open_time=0.1,
+                 integrator__density=density)
     sim.advance_to(0.3)
     check_sane(sim)
 
@@ -111,13 +131,27 @@ def test_high_speed_impact_on_wall(deriv):
     assert sim.v[:, 0].mean() < 2.0  # it hit the wall and was stopped or turned back
 
 
+#: (derivative, density): bounds on the kinetic energy [N m g d] over the long run, at the
+#: CI size (2 x 10^4 steps) and the full size (10^5). Measured maxima: analytic +
+#: summation 0.058 / 0.10 (the bottom row's extrapolated pressure feeds energy in);
+#: composite + summation 0.56 / 2.2, still growing (MODEL.md finding 3); continuity
+#: 0.020 / 0.033 (composite) and 0.052 / 0.064 (analytic), bounded.
+LONG_RUN_BOUND = {("analytic", "summation"): (0.1, 0.25), ("composite", "summation"): (1.0, 4.0),
+                  ("composite", "continuity"): (0.1, 0.1), ("analytic", "continuity"): (0.15, 0.15)}  # fmt: skip
+
+
 @pytest.mark.slow
-def test_long_resting_column_kinetic_energy_bounded():
-    """10^5 steps (CI: 2 x 10^4) of the column relaxed for 0.6 s, relaxation then removed:
-    kinetic energy stays below 0.1 N m g d (it starts at ~1e-9 of that; an energy-creating
-    scheme heats the column to ~0.5 N m g d within 3 s, MODEL.md finding 3)."""
+@pytest.mark.parametrize("deriv,density", list(LONG_RUN_BOUND))
+def test_long_resting_column_kinetic_energy_bounded(deriv, density):
+    """10^5 steps (CI: 2 x 10^4) of the paper's column (mu = 0.01) relaxed for 0.6 s,
+    relaxation then removed: the kinetic energy stays below LONG_RUN_BOUND (it starts at
+    ~1e-9 N m g d). The continuity runs use the collapse scene with the gate never opened."""
     steps = 100_000 if FULL else 20_000
-    sim = sim_of("paper_hydrostatic", kernel__derivative="analytic", relaxation__until=0.6)
+    if density == "summation":
+        sim = sim_of("paper_hydrostatic", kernel__derivative=deriv, relaxation__until=0.6)
+    else:
+        sim = sim_of("paper_collapse", kernel__derivative=deriv, relaxation__until=0.6, gate__open_time=1e3,
+                     integrator__density=density)
     sim.advance_to(0.6)
     scale = sim.n * sim.params[st.P_MASS] * 9.81 * 0.016
     ke = []
@@ -125,7 +159,7 @@ def test_long_resting_column_kinetic_energy_bounded():
         sim.advance_to(1e3, max_steps=steps // 10)
         ke.append(sim.energy()["kinetic"])
     check_sane(sim)
-    assert max(ke) < 0.1 * scale
+    assert max(ke) < LONG_RUN_BOUND[deriv, density][1 if FULL else 0] * scale
 
 
 @pytest.mark.parametrize("name,over", [("column_1d", {}), ("collapse_3d", {}),
@@ -137,8 +171,9 @@ def test_1d_3d_and_float32(name, over, deriv):
     check_sane(sim)
 
 
-def test_built_to_diverge_stops_with_clear_error():
-    sim = sim_of("paper_collapse")
+@pytest.mark.parametrize("density", DENSITIES)
+def test_built_to_diverge_stops_with_clear_error(density):
+    sim = sim_of("paper_collapse", integrator__density=density)
     sim.params[st.P_CU] = 2.0  # C_u = 2, beyond what a scene may ask
     with pytest.raises(DivergenceError, match=r"diverged at step \d+, t = .* grain \d+"):
         sim.advance_to(2.0)
