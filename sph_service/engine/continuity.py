@@ -34,8 +34,9 @@ ordinary neighbour sums, each over one time's neighbours only:
     S_i^new = sum_j (m_j / rho_j^n) W_c(r_ij^{n+1}),   T_i^n = sum_j (m_j / rho_j^n) W_c(r_ij^n),
 
 and rho_i^{n+1} = rho_i^n (1 + S_i^new - T_i^n). T^n is computed at the end of the
-previous force evaluation, with the cell list of that time; S^new with the new cell
-list. Neither misses a pair, whatever the grains moved. T is part of the state
+previous force evaluation, over that time's neighbour list; S^new over the new one
+(the stepper's list of the pairs within the support, built by the density pass).
+Neither misses a pair, whatever the grains moved. T is part of the state
 (``Simulation.cont_t``), permuted with the grains.
 
 Boundary particles count as neighbours j: a bottom particle with the density of its
@@ -82,29 +83,23 @@ def kernel_wc(kind, deriv, dim, q, d_over_h):
 
 
 @njit(cache=True)
-def _wc_sum(kind, deriv, dim, boundary, si, xs, rho_s, bx, brho, cell_of_i, cell_start, offsets,
-            bcell_start, border, H2, h, d_over_h):  # fmt: skip
-    """sum_j sigma f_c(q_ij) / rho_j over grain si's neighbours: the other grains (cell
-    order ``xs``, densities ``rho_s``) and the boundary particles (``bx``, ``brho``)."""
+def _wc_sum(kind, deriv, dim, i, si, xs, rho_s, bx, brho, nbr, nbr_n, h, d_over_h):
+    """sum_j sigma f_c(q_ij) / rho_j over grain i's neighbour list (the stepper's: the
+    cell-ordered index s >= 0 of a grain, with ``xs``, ``rho_s``, or -1 - j for boundary
+    particle j, with ``bx``, ``brho``; every pair within the support, i itself excluded)."""
     xi0 = xs[si, 0]
     xi1 = xs[si, 1] if dim > 1 else 0.0
     xi2 = xs[si, 2] if dim > 2 else 0.0
     acc = 0.0
-    # three consecutive cells along axis 0 are one contiguous range of either list
-    for o in range(0, offsets.shape[0], 3):
-        cc = cell_of_i + offsets[o]
-        for s in range(cell_start[cc], cell_start[cc + 3]):
-            if s == si:
-                continue
+    for k in range(nbr_n[i]):
+        s = nbr[i, k]
+        if s >= 0:
             r2 = _dist2(dim, xi0, xi1, xi2, xs, s)
-            if r2 <= H2:
-                acc += kernel_wc(kind, deriv, dim, math.sqrt(r2) / h, d_over_h) / rho_s[s]
-        if boundary:
-            for t in range(bcell_start[cc], bcell_start[cc + 3]):
-                j = border[t]
-                r2 = _dist2(dim, xi0, xi1, xi2, bx, j)
-                if r2 <= H2:
-                    acc += kernel_wc(kind, deriv, dim, math.sqrt(r2) / h, d_over_h) / brho[j]
+            acc += kernel_wc(kind, deriv, dim, math.sqrt(r2) / h, d_over_h) / rho_s[s]
+        else:
+            j = -1 - s
+            r2 = _dist2(dim, xi0, xi1, xi2, bx, j)
+            acc += kernel_wc(kind, deriv, dim, math.sqrt(r2) / h, d_over_h) / brho[j]
     return acc
 
 
@@ -122,16 +117,16 @@ def _dist2(dim, xi0, xi1, xi2, xj, j):
 
 
 @njit(cache=True, parallel=True)
-def continuity_density(kind, deriv, dim, boundary, n, m, rho0, c2, gamma, H2, h, d_over_h,
-                       rho, p, cont_t, rs, ps, rho_old_s, xs, order, cell_of, cell_start, offsets,
-                       bx, brho, bsrc, n_fixed, n_b, bcell_start, border):  # fmt: skip
+def continuity_density(kind, deriv, dim, n, m, rho0, c2, gamma, h, d_over_h, rho, p, cont_t, rs, irs, ps,
+                       rho_old_s, xs, order, nbr, nbr_n, bx, brho, bsrc, n_fixed, n_b):  # fmt: skip
     """rho^{n+1} = rho^n (1 + S^new - T^n) at the new positions, then P (5).
 
-    ``xs``: the new positions in cell order; ``order[s]``: the grain at cell position s.
-    Reads ``rho`` (start of the step), ``cont_t`` (T^n) and the bottom particles'
-    ``brho`` (start of the step); sets the ghosts' ``brho`` to their sources' density at
-    the start of the step; writes ``rho``, ``p`` and their cell-ordered copies ``rs``,
-    ``ps``. ``rho_old_s`` is scratch (the start-of-step densities in cell order).
+    ``xs``: the new positions in cell order; ``order[s]``: the grain at cell position s;
+    ``nbr``, ``nbr_n``: the neighbour list at the new positions. Reads ``rho`` (start of
+    the step), ``cont_t`` (T^n) and the bottom particles' ``brho`` (start of the step);
+    sets the ghosts' ``brho`` to their sources' density at the start of the step; writes
+    ``rho``, ``p`` and their cell-ordered copies ``rs``, ``irs`` (1/rho), ``ps``.
+    ``rho_old_s`` is scratch (the start-of-step densities in cell order).
     """
     for s in prange(n):
         rho_old_s[s] = rho[order[s]]
@@ -140,24 +135,22 @@ def continuity_density(kind, deriv, dim, boundary, n, m, rho0, c2, gamma, H2, h,
     scale = m / h**dim
     for si in prange(n):
         i = order[si]
-        s_new = scale * _wc_sum(kind, deriv, dim, boundary, si, xs, rho_old_s, bx, brho, cell_of[i], cell_start,
-                                offsets, bcell_start, border, H2, h, d_over_h)  # fmt: skip
+        s_new = scale * _wc_sum(kind, deriv, dim, i, si, xs, rho_old_s, bx, brho, nbr, nbr_n, h, d_over_h)
         r = rho[i] * (1.0 + s_new - cont_t[i])
         if not (r > 0.0):
             r = math.nan
         rho[i] = r
         p[i] = pressure(r, rho0, c2, gamma)
         rs[si] = r
+        irs[si] = 1.0 / r
         ps[si] = p[i]
 
 
 @njit(cache=True, parallel=True)
-def continuity_memory(kind, deriv, dim, boundary, n, m, H2, h, d_over_h, cont_t, rs, xs, order,
-                      cell_of, cell_start, offsets, bx, brho, bcell_start, border):  # fmt: skip
+def continuity_memory(kind, deriv, dim, n, m, h, d_over_h, cont_t, rs, xs, order, nbr, nbr_n, bx, brho):
     """T_i = sum_j (m / rho_j) W_c(r_ij) at the current positions and densities (``rs``
     in cell order; boundary densities ``brho`` already set): the next step's old sum."""
     scale = m / h**dim
     for si in prange(n):
         i = order[si]
-        cont_t[i] = scale * _wc_sum(kind, deriv, dim, boundary, si, xs, rs, bx, brho, cell_of[i], cell_start,
-                                    offsets, bcell_start, border, H2, h, d_over_h)  # fmt: skip
+        cont_t[i] = scale * _wc_sum(kind, deriv, dim, i, si, xs, rs, bx, brho, nbr, nbr_n, h, d_over_h)

@@ -36,8 +36,8 @@ from numba import njit, prange
 
 from .continuity import CONTINUITY, continuity_density, continuity_memory
 from .eos import density_from_pressure, pressure
-from .kernels import COMPOSITE, DERIV_COMPOSITE, SUPPORT_TOL, kernel_df, kernel_f
-from .neighbours import build_cell_list, cell_index
+from .kernels import SUPPORT_TOL, kernel_df, kernel_f_q2
+from .neighbours import build_cell_list, cell_index, sort_into_cells
 
 # --- params[] layout (all SI units) -------------------------------------------------
 P_H = 0  # smoothing length h [m]
@@ -128,6 +128,10 @@ def make_stepper(spec: StepperSpec):
     FRICTION = spec.friction
     REORDER = spec.reorder_interval
     CONT = spec.pressure and spec.density == CONTINUITY
+    # the middle one of the 3^(D-1) rows of 3 cells (Grid.offsets is sorted): the
+    # grain's own row
+    O_MID = (3 ** (DIM - 1) // 2) * 3
+    W0 = kernel_f_q2.py_func(KERNEL, DIM, 0.0)  # sigma_D f(0), the self term of (10)
 
     @njit(cache=True, parallel=True, fastmath=False)
     def advance(
@@ -138,7 +142,7 @@ def make_stepper(spec: StepperSpec):
         origin, inv_cell, shape, strides, offsets,
         cell_of, cell_start, order, bcell_of, bcell_start, border,
         tmp_vec, tmp_sca, tmp_id, bin_acc, cont_t,
-        xs, vs, rs, ps, pos_of, flag,
+        xs, vs, rs, irs, ps, pos_of, flag, nbr, nbr_n,
         clock, acc, status, t_end, max_steps,
     ):  # fmt: skip
         n = x.shape[0]
@@ -152,6 +156,9 @@ def make_stepper(spec: StepperSpec):
         gamma = params[P_GAMMA]
         mu = params[P_MU]
         eps_h2 = params[P_EPS] * h * h
+        mu_hc = mu * h * c
+        inv_h = 1.0 / h
+        inv_h2 = 1.0 / (h * h)
         cu = params[P_CU]
         d = params[P_D]
         d_over_h = d / h
@@ -168,11 +175,13 @@ def make_stepper(spec: StepperSpec):
         steps_done = 0
         n_b = n_fixed
         status[0] = OK
+        status[4] = nbr.shape[1]
         # max |u|^2 for the CFL step: here once, then in the fused end-of-step pass
         vmax2 = max_speed2(v, n)
 
         while True:
             dt = 0.0
+            drifted = False
             if initialised:
                 if steps_done >= max_steps or t >= t_end:
                     break
@@ -234,6 +243,9 @@ def make_stepper(spec: StepperSpec):
                     flag[i] = code
                     if code != OK:
                         n_bad += 1
+                    # the grain's cell at its new position (for the binning below)
+                    cell_of[i] = cell_index(x[i], origin, inv_cell, shape, strides)
+                drifted = True
                 acc[ACC_DISSIPATION] += w_diss
                 acc[ACC_BOUNDARY] += w_bnd
                 t = t_new
@@ -258,8 +270,13 @@ def make_stepper(spec: StepperSpec):
                     return bad_code
 
             # ================= force evaluation at the new positions =================
-            # ---- bin the grains; every REORDER steps, permute them into cell order --
-            build_cell_list(x, n, origin, inv_cell, shape, strides, cell_of, cell_start, order)
+            # ---- bin the grains: cell indices (done in the drift pass after a drift),
+            # then the serial counting sort ---------------------------------------------
+            if not drifted:
+                for i in prange(n):
+                    cell_of[i] = cell_index(x[i], origin, inv_cell, shape, strides)
+            sort_into_cells(cell_of, n, cell_start, order)
+            # ---- every REORDER steps, permute the grains into cell order -------------
             if step % REORDER == 0:
                 for s in prange(n):
                     j = order[s]
@@ -299,7 +316,10 @@ def make_stepper(spec: StepperSpec):
                     cell_of[s] = tmp_id[s]
                     order[s] = s
             # ---- the grains' positions (and velocities) in cell order -----------
-            # neighbour loops then read contiguous memory; sums keep their order
+            # The neighbour loops then read contiguous memory. The same pass marks
+            # which walls each grain is within H of (a bit per wall, into the tmp_id
+            # scratch), for the ghosts below.
+            n_w = walls.shape[0] if WALLS else 0
             for s in prange(n):
                 j = order[s]
                 pos_of[j] = s
@@ -308,16 +328,25 @@ def make_stepper(spec: StepperSpec):
                 if DISS:
                     for k in range(DIM):
                         vs[s, k] = v[j, k]
+                if WALLS:
+                    bits = 0
+                    for w in range(n_w):
+                        if walls[w, W_ACTIVE] != 0.0:
+                            ax = int(walls[w, W_AXIS])
+                            if abs(x[j, ax] - walls[w, W_POS]) <= H and x[j, VERT] >= walls[w, W_YLOW]:
+                                bits |= 1 << w
+                    tmp_id[j] = bits
             # ---- mirror ghosts of grains within H of an active wall ---------------
+            # appended serially, in (grain, wall) order, reading one word per grain
             n_b = n_fixed
             if WALLS:
                 for i in range(n):
-                    for w in range(walls.shape[0]):
-                        if walls[w, W_ACTIVE] == 0.0:
-                            continue
-                        ax = int(walls[w, W_AXIS])
-                        pos = walls[w, W_POS]
-                        if abs(x[i, ax] - pos) <= H and x[i, VERT] >= walls[w, W_YLOW]:
+                    if tmp_id[i] == 0:
+                        continue
+                    for w in range(n_w):
+                        if tmp_id[i] & (1 << w):
+                            ax = int(walls[w, W_AXIS])
+                            pos = walls[w, W_POS]
                             for k in range(DIM):
                                 bx[n_b, k] = x[i, k]
                                 bv[n_b, k] = v[i, k]
@@ -329,79 +358,118 @@ def make_stepper(spec: StepperSpec):
             if BOUNDARY:
                 build_cell_list(bx, n_b, origin, inv_cell, shape, strides, bcell_of, bcell_start, border)
 
-            # ---- density (10) and pressure (5) ----------------------------------
-            # Neighbour cells are walked a row (3 cells along axis 0) at a time: one
-            # contiguous range of the cell-ordered grains. A row holding boundary
-            # particles is walked cell by cell, grains then boundary, the order of
-            # the sums being that of a cell-by-cell walk either way.
-            # With continuity the summation only gives the density at step 0.
-            frozen = params[P_FROZEN_DENSITY] != 0.0
-            summed = not frozen and (not CONT or (step == 0 and not initialised))
-            if PRESSURE and summed:
-                for si in prange(n):
-                    i = order[si]
-                    ci = cell_of[i]
-                    xi0 = x[i, 0]
-                    xi1 = x[i, 1] if DIM > 1 else x[i, 0]
-                    xi2 = x[i, 2] if DIM > 2 else x[i, 0]
-                    s_w = 0.0
-                    for o in range(0, n_off, 3):
-                        cc = ci + offsets[o]
-                        n_sub = 1
-                        if BOUNDARY:
-                            if bcell_start[cc + 3] > bcell_start[cc]:
-                                n_sub = 3
-                        for sub in range(n_sub):
-                            if n_sub == 1:
-                                lo = cell_start[cc]
-                                hi = cell_start[cc + 3]
-                            else:
-                                lo = cell_start[cc + sub]
-                                hi = cell_start[cc + sub + 1]
-                            for s in range(lo, hi):
-                                s_w += pair_w(KERNEL, DIM, xi0, xi1, xi2, xs, s, H2, h)
-                            if BOUNDARY and n_sub == 3:
-                                for s in range(bcell_start[cc + sub], bcell_start[cc + sub + 1]):
-                                    s_w += pair_w(KERNEL, DIM, xi0, xi1, xi2, bx, border[s], H2, h)
-                    rho[i] = m * s_w * inv_hd
-                    p[i] = pressure(rho[i], rho0, c2, gamma)
-                    rs[si] = rho[i]
-                    ps[si] = p[i]
-            if CONT and not frozen and not summed:
-                continuity_density(
-                    KERNEL, DERIV, DIM, BOUNDARY, n, m, rho0, c2, gamma, H2, h, d_over_h,
-                    rho, p, cont_t, rs, ps, tmp_sca, xs, order, cell_of, cell_start, offsets,
-                    bx, brho, bsrc, n_fixed, n_b, bcell_start, border,
-                )  # fmt: skip
+            # ---- neighbour list, density (10) and pressure (5) ------------------
+            # One walk over the neighbour cells per grain sums its density and records
+            # its neighbours within the support (r^2 <= H2, itself excluded), in walk
+            # order: the cell-ordered index s of a grain, or -1 - j for boundary
+            # particle j. Positions do not change before the force pass, which then
+            # loops over these ~6-8 true neighbours only, instead of re-testing the
+            # ~10 candidates of 9 cells (composite kernel, R = 1) with unpredictable
+            # branches. The list is built even with frozen densities (forces need it).
+            #
+            # Cells are walked a row (3 cells along axis 0) at a time: one contiguous
+            # range of the cell-ordered grains, then of the boundary particles.
+            #
+            # Capacity (jax-md style): nbr has a fixed number of slots per grain, which
+            # must hold all its *candidates* (the grains and boundary particles of its
+            # 3^D cells, itself excepted), so that the append needs no bound check.
+            # When some grain has more, the pass runs again with a bigger list (it only
+            # reads positions, so it can be repeated), and status[4] tells the caller
+            # to keep the bigger size for its next call.
             if PRESSURE:
+                frozen = params[P_FROZEN_DENSITY] != 0.0
+                # with continuity the summation gives the density at step 0 only
+                summed = not frozen and (not CONT or (step == 0 and not initialised))
+                while True:
+                    cap = nbr.shape[1]
+                    most = 0
+                    for si in prange(n):
+                        i = order[si]
+                        ci = cell_of[i]
+                        # the prange index is unsigned; s_self is the signed position
+                        s_self = np.int64(si)
+                        n_cand = -1
+                        for o in range(0, n_off, 3):
+                            cc = ci + offsets[o]
+                            n_cand += cell_start[cc + 3] - cell_start[cc]
+                            if BOUNDARY:
+                                n_cand += bcell_start[cc + 3] - bcell_start[cc]
+                        most = max(most, n_cand)
+                        if n_cand > cap:
+                            continue  # the pass is run again with room for it
+                        xi0 = xs[si, 0]  # = x[i], read in order
+                        xi1 = xs[si, 1] if DIM > 1 else 0.0
+                        xi2 = xs[si, 2] if DIM > 2 else 0.0
+                        row = nbr[i]
+                        s_w = W0  # the grain itself (r = 0)
+                        cnt = 0
+                        # grains: each row of 3 cells is one contiguous range; the
+                        # middle row holds the grain itself, which is skipped
+                        for o in range(0, n_off, 3):
+                            cc = ci + offsets[o]
+                            lo = cell_start[cc]
+                            hi = cell_start[cc + 3]
+                            if o == O_MID:
+                                s_w, cnt = sum_w_grains(
+                                    KERNEL, DIM, xi0, xi1, xi2, xs, lo, s_self, H2, inv_h2, row, cnt, s_w
+                                )
+                                lo = s_self + 1
+                            s_w, cnt = sum_w_grains(
+                                KERNEL, DIM, xi0, xi1, xi2, xs, lo, hi, H2, inv_h2, row, cnt, s_w
+                            )
+                        # boundary particles (ghosts, bottom row): rows of their own
+                        # cell list, empty away from the walls and the bottom
+                        if BOUNDARY:
+                            for o in range(0, n_off, 3):
+                                cc = ci + offsets[o]
+                                s_w, cnt = sum_w_boundary(
+                                    KERNEL, DIM, xi0, xi1, xi2, bx, border, bcell_start[cc],
+                                    bcell_start[cc + 3], H2, inv_h2, row, cnt, s_w,
+                                )  # fmt: skip
+                        nbr_n[i] = cnt
+                        if summed:
+                            rho[i] = m * s_w * inv_hd
+                            p[i] = pressure(rho[i], rho0, c2, gamma)
+                        rs[si] = rho[i]
+                        irs[si] = 1.0 / rho[i]
+                        ps[si] = p[i]
+                    if most <= cap:
+                        break
+                    nbr = np.empty((nbr.shape[0], most + most // 2), dtype=np.int32)
+                    status[4] = nbr.shape[1]
+                if CONT and not frozen and not summed:
+                    continuity_density(
+                        KERNEL, DERIV, DIM, n, m, rho0, c2, gamma, h, d_over_h, rho, p, cont_t, rs, irs, ps,
+                        tmp_sca, xs, order, nbr, nbr_n, bx, brho, bsrc, n_fixed, n_b,
+                    )  # fmt: skip
                 # ---- bottom particles: pressure extrapolated from the grains above --
                 if BOTTOM_ON:
+                    # only the grains of the horizontal slab of cells that holds the
+                    # fit window: one contiguous range of cells (the vertical axis has
+                    # the largest stride)
+                    y_b = params[P_BOTTOM_Y]
+                    c_lo = vertical_cell(y_b, origin, inv_cell, shape, VERT) * strides[VERT]
+                    c_hi = (vertical_cell(y_b + params[P_BOTTOM_WINDOW], origin, inv_cell, shape, VERT) + 1) * strides[VERT]
                     extrapolate_bottom_pressure(
-                        x, p, n, b_origin, b_count, d, params[P_BOTTOM_Y],
+                        x, p, order, cell_start[c_lo], cell_start[c_hi], b_origin, b_count, d, y_b,
                         params[P_BOTTOM_WINDOW], bin_acc, bp, n_fixed,
                     )  # fmt: skip
                     for k in range(n_fixed):
                         brho[k] = density_from_pressure(bp[k], rho0, c2, gamma)
+                # ---- ghosts carry their grain's density and pressure ---------------
                 for k in range(n_fixed, n_b):
                     brho[k] = rho[bsrc[k]]
                     bp[k] = p[bsrc[k]]
-                if frozen:
-                    for s in prange(n):
-                        j = order[s]
-                        rs[s] = rho[j]
-                        ps[s] = p[j]
             if CONT:
                 # the old sum T of the next step's exact pair increments
-                continuity_memory(
-                    KERNEL, DERIV, DIM, BOUNDARY, n, m, H2, h, d_over_h, cont_t, rs, xs, order,
-                    cell_of, cell_start, offsets, bx, brho, bcell_start, border,
-                )  # fmt: skip
+                continuity_memory(KERNEL, DERIV, DIM, n, m, h, d_over_h, cont_t, rs, xs, order, nbr, nbr_n, bx, brho)
 
-            # ---- accelerations (11), with the divergence checks ------------------
+            # ---- accelerations (11) over the neighbour list, with divergence checks --
+            # grain-grain and grain-boundary pairs share one loop body; they differ in
+            # where the neighbour's fields are read and in which sum (a_i vs a_bnd)
+            # the pressure force goes to.
             n_bad = 0
             for i in prange(n):
-                ci = cell_of[i]
-                si = pos_of[i]
                 ai0 = 0.0
                 ai1 = 0.0
                 ai2 = 0.0
@@ -412,122 +480,99 @@ def make_stepper(spec: StepperSpec):
                 bi1 = 0.0
                 bi2 = 0.0
                 if PRESSURE:
+                    xi0 = x[i, 0]
+                    xi1 = x[i, 1] if DIM > 1 else 0.0
+                    xi2 = x[i, 2] if DIM > 2 else 0.0
+                    vi0 = 0.0
+                    vi1 = 0.0
+                    vi2 = 0.0
+                    if DISS:
+                        vi0 = v[i, 0]
+                        vi1 = v[i, 1] if DIM > 1 else 0.0
+                        vi2 = v[i, 2] if DIM > 2 else 0.0
                     rhoi = rho[i]
                     pi_ = p[i]
                     inv_rhoi = 1.0 / rhoi
-                    for o in range(0, n_off, 3):
-                        cc = ci + offsets[o]
-                        n_sub = 1
+                    for k in range(nbr_n[i]):
+                        s = nbr[i, k]
+                        grain = True
                         if BOUNDARY:
-                            if bcell_start[cc + 3] > bcell_start[cc]:
-                                n_sub = 3
-                        for sub in range(n_sub):
-                            if n_sub == 1:
-                                lo = cell_start[cc]
-                                hi = cell_start[cc + 3]
+                            grain = s >= 0
+                        vj0 = 0.0
+                        vj1 = 0.0
+                        vj2 = 0.0
+                        if grain:
+                            xj0 = xs[s, 0]
+                            xj1 = xs[s, 1] if DIM > 1 else 0.0
+                            xj2 = xs[s, 2] if DIM > 2 else 0.0
+                            rhoj = rs[s]
+                            inv_rhoj = irs[s]
+                            pj = ps[s]
+                            if DISS:
+                                vj0 = vs[s, 0]
+                                vj1 = vs[s, 1] if DIM > 1 else 0.0
+                                vj2 = vs[s, 2] if DIM > 2 else 0.0
+                        else:
+                            j = -1 - s
+                            xj0 = bx[j, 0]
+                            xj1 = bx[j, 1] if DIM > 1 else 0.0
+                            xj2 = bx[j, 2] if DIM > 2 else 0.0
+                            rhoj = brho[j]
+                            inv_rhoj = 1.0 / rhoj
+                            pj = bp[j]
+                            if DISS:
+                                vj0 = bv[j, 0]
+                                vj1 = bv[j, 1] if DIM > 1 else 0.0
+                                vj2 = bv[j, 2] if DIM > 2 else 0.0
+                        e0 = xi0 - xj0
+                        e1 = xi1 - xj1
+                        e2 = xi2 - xj2
+                        r2 = e0 * e0 + e1 * e1 + e2 * e2
+                        vdx = 0.0  # u_ij . x_ij
+                        inv_den = 0.0  # 1 / (rho_bar_ij (r^2 + eps h^2)), for Pi_ij
+                        if DISS:
+                            vdx = (vi0 - vj0) * e0 + (vi1 - vj1) * e1 + (vi2 - vj2) * e2
+                            den = 0.5 * (rhoi + rhoj) * (r2 + eps_h2)
+                        if r2 <= tiny2:
+                            # coincident pair: a fixed direction (by id; into the domain)
+                            r = 0.0
+                            e0, e1, e2 = coincident_direction(
+                                VERT, s, ids[i], ids, order, bsrc, bwall, walls, dom_lo, dom_hi
+                            )
+                            vdx = 0.0
+                        else:
+                            r = math.sqrt(r2)
+                            if DISS:
+                                # one division gives both 1/r and 1/den (the divider is
+                                # the bottleneck of this loop)
+                                inv = 1.0 / (r * den)
+                                inv_r = inv * den
+                                inv_den = inv * r
                             else:
-                                lo = cell_start[cc + sub]
-                                hi = cell_start[cc + sub + 1]
-                            for s in range(lo, hi):
-                                if s == si:
-                                    continue
-                                e0 = x[i, 0] - xs[s, 0]
-                                e1 = x[i, 1] - xs[s, 1] if DIM > 1 else 0.0
-                                e2 = x[i, 2] - xs[s, 2] if DIM > 2 else 0.0
-                                r2 = e0 * e0 + e1 * e1 + e2 * e2
-                                if r2 > H2:
-                                    continue
-                                if r2 <= tiny2:
-                                    # coincident grains: an antisymmetric direction by id
-                                    r = 0.0
-                                    e0 = 1.0 if ids[i] > ids[order[s]] else -1.0
-                                    e1 = 0.0
-                                    e2 = 0.0
-                                else:
-                                    r = math.sqrt(r2)
-                                    e0 /= r
-                                    e1 /= r
-                                    e2 /= r
-                                dwdr = kernel_df(KERNEL, DERIV, DIM, r / h, d_over_h) * inv_hd1
-                                rhoj = rs[s]
-                                f = (pi_ + ps[s]) * inv_rhoi / rhoj  # (P_i + P_j) / (rho_i rho_j)
-                                fd = 0.0
-                                if DISS:
-                                    vdx = (v[i, 0] - vs[s, 0]) * e0
-                                    if DIM > 1:
-                                        vdx += (v[i, 1] - vs[s, 1]) * e1
-                                    if DIM > 2:
-                                        vdx += (v[i, 2] - vs[s, 2]) * e2
-                                    vdx *= r
-                                    if vdx < 0.0:
-                                        fd = -mu * h * c * vdx / (0.5 * (rhoi + rhoj) * (r2 + eps_h2))
-                                g_ = -m * dwdr
-                                ai0 += g_ * f * e0
-                                ai1 += g_ * f * e1
-                                ai2 += g_ * f * e2
-                                if DISS:
-                                    di0 += g_ * fd * e0
-                                    di1 += g_ * fd * e1
-                                    di2 += g_ * fd * e2
-                            if BOUNDARY and n_sub == 3:
-                                for s in range(bcell_start[cc + sub], bcell_start[cc + sub + 1]):
-                                    j = border[s]
-                                    e0 = x[i, 0] - bx[j, 0]
-                                    e1 = x[i, 1] - bx[j, 1] if DIM > 1 else 0.0
-                                    e2 = x[i, 2] - bx[j, 2] if DIM > 2 else 0.0
-                                    r2 = e0 * e0 + e1 * e1 + e2 * e2
-                                    if r2 > H2:
-                                        continue
-                                    if r2 <= tiny2:
-                                        # a grain on a wall (its ghost on it) or on a bottom
-                                        # particle: push it into the domain
-                                        r = 0.0
-                                        e0 = 0.0
-                                        e1 = 0.0
-                                        e2 = 0.0
-                                        if bsrc[j] == BOTTOM:
-                                            if VERT == 0:
-                                                e0 = 1.0
-                                            elif VERT == 1:
-                                                e1 = 1.0
-                                            else:
-                                                e2 = 1.0
-                                        else:
-                                            ax = int(walls[bwall[j], W_AXIS])
-                                            mid = 0.5 * (dom_lo[ax] + dom_hi[ax])
-                                            sgn = 1.0 if mid > walls[bwall[j], W_POS] else -1.0
-                                            if ax == 0:
-                                                e0 = sgn
-                                            elif ax == 1:
-                                                e1 = sgn
-                                            else:
-                                                e2 = sgn
-                                    else:
-                                        r = math.sqrt(r2)
-                                        e0 /= r
-                                        e1 /= r
-                                        e2 /= r
-                                    dwdr = kernel_df(KERNEL, DERIV, DIM, r / h, d_over_h) * inv_hd1
-                                    rhoj = brho[j]
-                                    f = (pi_ + bp[j]) * inv_rhoi / rhoj
-                                    fd = 0.0
-                                    if DISS:
-                                        vdx = (v[i, 0] - bv[j, 0]) * e0
-                                        if DIM > 1:
-                                            vdx += (v[i, 1] - bv[j, 1]) * e1
-                                        if DIM > 2:
-                                            vdx += (v[i, 2] - bv[j, 2]) * e2
-                                        vdx *= r
-                                        if vdx < 0.0:
-                                            fd = -mu * h * c * vdx / (0.5 * (rhoi + rhoj) * (r2 + eps_h2))
-                                    g_ = -m * dwdr
-                                    bi0 += g_ * f * e0
-                                    bi1 += g_ * f * e1
-                                    bi2 += g_ * f * e2
-                                    if DISS:
-                                        di0 += g_ * fd * e0
-                                        di1 += g_ * fd * e1
-                                        di2 += g_ * fd * e2
+                                inv_r = 1.0 / r
+                            e0 *= inv_r
+                            e1 *= inv_r
+                            e2 *= inv_r
+                        dwdr = kernel_df(KERNEL, DERIV, DIM, r * inv_h, d_over_h) * inv_hd1
+                        g_ = -m * dwdr
+                        f = (pi_ + pj) * inv_rhoi * inv_rhoj  # (P_i + P_j) / (rho_i rho_j)
+                        gf = g_ * f
+                        if grain:
+                            ai0 += gf * e0
+                            ai1 += gf * e1
+                            ai2 += gf * e2
+                        else:
+                            bi0 += gf * e0
+                            bi1 += gf * e1
+                            bi2 += gf * e2
+                        if DISS:
+                            # Pi_ij only for approaching pairs; a select, not a branch (the
+                            # sign of u_ij . x_ij is unpredictable)
+                            vdx = vdx if vdx < 0.0 else 0.0
+                            gd = g_ * (-mu_hc * vdx * inv_den)
+                            di0 += gd * e0
+                            di1 += gd * e1
+                            di2 += gd * e2
                 a[i, 0] = ai0 + bi0 + di0
                 if DIM > 1:
                     a[i, 1] = ai1 + bi1 + di1
@@ -624,7 +669,7 @@ def make_stepper(spec: StepperSpec):
 
 
 @njit(cache=True)
-def extrapolate_bottom_pressure(x, p, n, b_origin, b_count, d, y_b, window, bin_acc, bp, n_fixed):
+def extrapolate_bottom_pressure(x, p, order, s_lo, s_hi, b_origin, b_count, d, y_b, window, bin_acc, bp, n_fixed):
     """Pressure of the fixed bottom particles: a linear fit p(y) over the grains above.
 
     For each bottom particle, the grains within 0.75 d of it along every horizontal axis
@@ -632,13 +677,16 @@ def extrapolate_bottom_pressure(x, p, n, b_origin, b_count, d, y_b, window, bin_
     squares line p = a + b (y - y_b); the bottom particle takes a (the line at its own
     height), cut at 0. With grains at one height only it takes their mean; with none, 0.
     Bottom particles lie on a regular lattice of spacing d starting at ``b_origin``.
+    The grains looked at are order[s_lo:s_hi] (a range of the cell list that holds
+    every grain of the window).
     """
     dim = x.shape[1]
     vert = dim - 1
     for b in range(n_fixed):
         for q in range(5):
             bin_acc[b, q] = 0.0
-    for i in range(n):
+    for s in range(s_lo, s_hi):
+        i = order[s]
         yi = x[i, vert] - y_b
         if yi <= 0.0 or yi > window:
             continue
@@ -684,6 +732,13 @@ def extrapolate_bottom_pressure(x, p, n, b_origin, b_count, d, y_b, window, bin_
 
 
 @njit(cache=True)
+def vertical_cell(y, origin, inv_cell, shape, vert):
+    """Cell coordinate along the vertical axis of height ``y``, clamped as in cell_index."""
+    c = int(math.floor((y - origin[vert]) * inv_cell))
+    return min(max(c, 1), shape[vert] - 2)
+
+
+@njit(cache=True)
 def max_speed2(v, n):
     """max_i |u_i|^2 over the first ``n`` rows of ``v`` (exact: a max has no round-off)."""
     vmax2 = 0.0
@@ -695,24 +750,68 @@ def max_speed2(v, n):
     return vmax2
 
 
-@njit(cache=True)
-def pair_w(kind, dim, xi0, xi1, xi2, xj, j, H2, h):
-    """sigma_D f(q) of the pair (i, j) where x_i = (xi0, xi1, xi2), 0 beyond the support.
-
-    Computed without a branch on the distance (the select is cheaper than a
-    mispredicted jump), with the same arithmetic as a plain ``if r2 <= H2`` test.
-    """
+@njit(cache=True, inline="always")
+def dist2(dim, xi0, xi1, xi2, xj, j):
+    """|x_i - x_j|^2 with x_i = (xi0, xi1, xi2) and x_j the row j of ``xj``."""
     dx = xi0 - xj[j, 0]
-    r2 = 0.0
-    r2 += dx * dx
+    r2 = dx * dx
     if dim > 1:
         dx = xi1 - xj[j, 1]
         r2 += dx * dx
     if dim > 2:
         dx = xi2 - xj[j, 2]
         r2 += dx * dx
-    w = kernel_f(kind, dim, math.sqrt(r2) / h)
-    return w if r2 <= H2 else 0.0
+    return r2
 
 
-_ = (COMPOSITE, DERIV_COMPOSITE, cell_index)
+@njit(cache=True)
+def sum_w_grains(kind, dim, xi0, xi1, xi2, xs, lo, hi, H2, inv_h2, row, cnt, s_w):
+    """Density pass over the cell-ordered grains lo..hi-1: s_w + sum sigma_D f(q),
+    and each one within the support appended to ``row`` (which has room for all).
+
+    Branch-free: about a third of the candidates are outside the support, at random.
+    Returns (s_w, cnt).
+    """
+    for s in range(lo, hi):
+        r2 = dist2(dim, xi0, xi1, xi2, xs, s)
+        inside = r2 <= H2
+        w = kernel_f_q2(kind, dim, r2 * inv_h2)
+        s_w += w if inside else 0.0
+        row[cnt] = s
+        cnt += inside
+    return s_w, cnt
+
+
+@njit(cache=True)
+def sum_w_boundary(kind, dim, xi0, xi1, xi2, bx, border, lo, hi, H2, inv_h2, row, cnt, s_w):
+    """:func:`sum_w_grains` over boundary particles border[lo:hi], appended as -1 - j."""
+    for sb in range(lo, hi):
+        j = border[sb]
+        r2 = dist2(dim, xi0, xi1, xi2, bx, j)
+        inside = r2 <= H2
+        w = kernel_f_q2(kind, dim, r2 * inv_h2)
+        s_w += w if inside else 0.0
+        row[cnt] = -1 - j
+        cnt += inside
+    return s_w, cnt
+
+
+@njit(cache=True)
+def coincident_direction(vert, s, id_i, ids, order, bsrc, bwall, walls, dom_lo, dom_hi):
+    """The unit pair direction e_ij used when x_i = x_j (r_ij below 1e-12 h).
+
+    ``s`` is a neighbour-list entry. Two grains: +-e_0 by id, so that the pair forces
+    stay antisymmetric. A grain on a wall (on its own ghost) or on a bottom particle:
+    the wall's normal into the domain, or up.
+    """
+    if s >= 0:
+        return (1.0 if id_i > ids[order[s]] else -1.0), 0.0, 0.0
+    j = -1 - s
+    if bsrc[j] == BOTTOM:
+        ax = vert
+        sgn = 1.0
+    else:
+        ax = int(walls[bwall[j], W_AXIS])
+        mid = 0.5 * (dom_lo[ax] + dom_hi[ax])
+        sgn = 1.0 if mid > walls[bwall[j], W_POS] else -1.0
+    return (sgn if ax == 0 else 0.0), (sgn if ax == 1 else 0.0), (sgn if ax == 2 else 0.0)
