@@ -15,6 +15,7 @@ import json
 import os
 import threading
 import time
+import traceback
 from dataclasses import dataclass
 from typing import Callable
 
@@ -24,7 +25,7 @@ from sph_service.build import build_simulation
 from sph_service.engine.observer import Frame, RunInfo
 from sph_service.observers._common import run_info_to_dict
 from sph_service.observers.mcap_recorder import McapRecorder
-from sph_service.observers.multi import Fanout
+from sph_service.observers.multi import Fanout, ObserverError
 from sph_service.observers.rerun_recorder import RerunRecorder
 from sph_service.protocol import Keys, json_safe
 from sph_service.runner import run_scene
@@ -47,6 +48,8 @@ class RunEnvironment:
     publish_queue: int
     stopping: threading.Event
     on_status: Callable[[Run], None]  # publishes a status change
+    flush_sim_interval_s: float = 0.0  # simulated seconds between flushes at most; 0: wall clock only
+    max_run_seconds: float = 0.0  # wall-clock cap of one run; 0: none
 
 
 def write_json(path: os.PathLike, obj) -> None:
@@ -68,7 +71,11 @@ def finish(run: Run, env: RunEnvironment, status: str, reason: str | None, metri
     """Record the run's end: metrics.json, the Run record, a status publication, a log line."""
     metrics = dict(metrics or {})
     metrics.update(run_id=run.run_id, status=status, reason=reason)
-    write_json(run.directory / RUN_FILES["metrics"], metrics)
+    try:
+        write_json(run.directory / RUN_FILES["metrics"], metrics)
+    except OSError as exc:  # a full or vanished recordings directory: the run record still ends
+        log_event("error", "metrics_not_written", run_id=run.run_id, error=str(exc))
+        metrics["metrics_file_error"] = str(exc)
     run.update(status=status, reason=reason, metrics=json_safe(metrics), ended=time.time())
     env.on_status(run)
     log_event("warning" if status in ("failed", "interrupted") else "info", "run_ended",
@@ -109,14 +116,68 @@ class RunTracker:
         pass
 
 
-class EndOfRun:
-    """Forwards every call to ``inner``; at the end, a run stopped by the service's
-    shutdown (rather than by a cancel) becomes "interrupted", in the recordings too."""
+class SimTimeFlush:
+    """Observer placed after the recorders' BackgroundObserver and before the publisher:
+    on the first frame ``interval_s`` of simulated time after the last flushed one, the
+    engine waits until the recorders have recorded and flushed it.
 
-    def __init__(self, inner, run: Run, stopping: threading.Event):
+    So every frame published (or reached by the engine) lies less than ``interval_s``
+    of simulated time after a frame that is on disk: a kill loses less than that much
+    simulated time, whatever the wall-clock schedule (``flush_interval_s``) does.
+    """
+
+    def __init__(self, background: BackgroundObserver, recorders, interval_s: float):
+        self.background = background
+        self.recorders = recorders
+        self.interval_s = float(interval_s)
+        self._last = 0.0  # on_start flushes: the run's start is on disk
+        self.errors: list[ObserverError] = []  # what a recorder's flush raised
+
+    def _flush(self) -> None:
+        for r in self.recorders:
+            try:
+                r.flush()
+            except Exception as exc:
+                self.errors.append(ObserverError(r, "flush", exc, traceback.format_exc()))
+
+    def on_start(self, info) -> None:
+        pass
+
+    def on_frame(self, frame) -> None:
+        if self.interval_s > 0 and frame.time - self._last >= self.interval_s * (1 - 1e-9):
+            self.background.call_and_wait(self._flush)
+            self._last = float(frame.time)
+
+    def on_log(self, time, level, message) -> None:
+        pass
+
+    def on_end(self, status, metrics) -> None:
+        pass
+
+
+def recording_failure(errors) -> str | None:
+    """The reason a run fails when a recorder raised (a full disk, a vanished directory)."""
+    for e in errors:
+        obs = getattr(e, "observer", None)
+        where = os.path.basename(obs.path) if hasattr(obs, "path") else "recorders"
+        exc = e.exception if hasattr(e, "exception") else e[1]
+        return f"recording failed: {where}: {type(exc).__name__}: {exc}"
+    return None
+
+
+class EndOfRun:
+    """Forwards every call to ``inner``; at the end, a run the service stopped gets the
+    status saying why, in the recordings too: "failed" when a recording failed or the
+    run outlived ``max_run_seconds``, "interrupted" on the service's shutdown, rather
+    than the runner's "cancelled" (kept for a cancel on request).
+
+    stop_cause(): (status, reason) the service stopped the run for, or None.
+    """
+
+    def __init__(self, inner, run: Run, stop_cause: Callable[[], tuple[str, str] | None]):
         self.inner = inner
         self.run = run
-        self.stopping = stopping
+        self.stop_cause = stop_cause
         self.status: str | None = None
         self.metrics: dict = {}
 
@@ -131,23 +192,33 @@ class EndOfRun:
 
     def on_end(self, status: str, metrics: dict) -> None:
         metrics = dict(metrics)
-        if status == "cancelled" and self.stopping.is_set() and not self.run.cancel_requested.is_set():
-            status = "interrupted"
-            metrics.update(status=status, reason=INTERRUPTED_REASON, end_reason=status)
-            self.inner.on_log(self.run.time, "warning", f"interrupted: {INTERRUPTED_REASON}")
+        cause = None if self.run.cancel_requested.is_set() else self.stop_cause()
+        if status == "cancelled" and cause is not None:
+            status, reason = cause
+            metrics.update(status=status, reason=reason, end_reason=status)
+            self.inner.on_log(self.run.time, "warning" if status == "interrupted" else "error",
+                              f"{status}: {reason}")
         self.status, self.metrics = status, metrics
         self.inner.on_end(status, metrics)
 
 
-def execute_run(run: Run, env: RunEnvironment) -> None:
-    """Run ``run`` to its end in this thread; never raises."""
+def begin_run(run: Run, env: RunEnvironment, **log_fields) -> bool:
+    """Mark ``run`` running (published, logged); False, with the run finished, when it
+    was cancelled or the service stopped before it could start."""
     if run.cancel_requested.is_set() or env.stopping.is_set():
         finish(run, env, "cancelled" if run.cancel_requested.is_set() else "interrupted",
                "stopped before the run started")
-        return
-    run.update(status="running", started=time.time())
+        return False
+    run.update(status="running", started=run.started or time.time())
     env.on_status(run)
-    log_event("info", "run_started", run_id=run.run_id, scene=run.scene.name)
+    log_event("info", "run_started", run_id=run.run_id, scene=run.scene.name, **log_fields)
+    return True
+
+
+def execute_run(run: Run, env: RunEnvironment) -> None:
+    """Run ``run`` to its end in this thread; never raises."""
+    if not begin_run(run, env):
+        return
     try:
         sim = build_simulation(run.scene)
     except Exception as exc:  # SceneError (e.g. too many grains), or a build bug
@@ -160,11 +231,25 @@ def execute_run(run: Run, env: RunEnvironment) -> None:
                                env.keys.run(run.run_id, "scalars"), run.run_id, env.publish_queue)
     recording = Fanout(recorders)
     background = BackgroundObserver(recording, name=f"record-{run.run_id}")
-    fanout = Fanout([background, publisher, RunTracker(run, recorders, publisher)])
-    end = EndOfRun(fanout, run, env.stopping)
+    sim_flush = SimTimeFlush(background, recorders, env.flush_sim_interval_s)
+    fanout = Fanout([background, sim_flush, publisher, RunTracker(run, recorders, publisher)])
+    started = time.monotonic()
+
+    def stop_cause() -> tuple[str, str] | None:
+        failed = recording_failure(recording.errors + sim_flush.errors + background.errors)
+        if failed:
+            return "failed", failed
+        if env.max_run_seconds > 0 and time.monotonic() - started > env.max_run_seconds:
+            return "failed", (f"the run took longer than {env.max_run_seconds} s of wall-clock time "
+                              "(limits.max_run_seconds)")
+        if env.stopping.is_set():
+            return "interrupted", INTERRUPTED_REASON
+        return None
+
+    end = EndOfRun(fanout, run, stop_cause)
     try:
         run_scene(run.scene, [end], run_id=run.run_id, sim=sim,
-                  should_stop=lambda: run.cancel_requested.is_set() or env.stopping.is_set())
+                  should_stop=lambda: run.cancel_requested.is_set() or stop_cause() is not None)
         status, metrics = end.status, end.metrics
     except Exception as exc:  # a bug below the runner: still finish the recordings
         log_event("error", "run_crashed", run_id=run.run_id, error=repr(exc))
@@ -180,6 +265,10 @@ def execute_run(run: Run, env: RunEnvironment) -> None:
             except Exception as exc:
                 log_event("error", "recording_close_failed", run_id=run.run_id, path=rec.path, error=repr(exc))
         publisher.close()
+    failed = recording_failure(recording.errors + sim_flush.errors + background.errors)
+    if failed and status != "failed":  # e.g. the file could not be finished: the run is not whole
+        status = "failed"
+        metrics.update(status=status, reason=failed, end_reason=status)
     metrics.update(frames_published=publisher.published, frames_dropped=publisher.dropped,
                    observer_errors=[f"{type(e.observer).__name__}.{e.method}: {e.exception!r}"
                                     for e in recording.errors + fanout.errors])
