@@ -5,8 +5,6 @@ neighbours, ghosts matched by source and wall), the kernel W_c they integrate, a
 the energy behaviour that is the reason for the option.
 """
 
-import math
-
 import numpy as np
 import pytest
 

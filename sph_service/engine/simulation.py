@@ -320,6 +320,8 @@ class Simulation:
     # ------------------------------------------------------------------ state
     #: brho (the bottom particles' densities weigh the next step's pair increments) and
     #: cont_t are state of density by continuity only; summation recomputes brho each step
+    #: brho (the bottom particles' densities weigh the next step's pair increments) and
+    #: cont_t are state of density by continuity; summation recomputes brho every step
     _STATE_ARRAYS = ("x", "v", "a", "a_diss", "a_fric", "a_bnd", "rho", "p", "ids", "walls", "params", "clock", "acc",
                      "brho", "cont_t")  # fmt: skip
 
