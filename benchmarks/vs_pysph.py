@@ -41,6 +41,9 @@ import time
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
+# both codes use OpenMP for their threads; spinning idle threads on a shared machine
+# slow a step many times over (docs/service.md), so neither spins
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 G, RHO0, HDX, GAMMA, ALPHA = 9.81, 1000.0, 1.3, 7.0, 0.1
 HEX = math.sqrt(math.sqrt(3.0) / 2.0)  # hexagonal spacing of equal area: s = dx / HEX
