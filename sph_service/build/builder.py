@@ -12,6 +12,7 @@ import math
 import numpy as np
 
 from ..engine import stepper as st
+from ..engine.continuity import DENSITY_MODES
 from ..engine.kernels import DERIVATIVES, KERNELS, SUPPORT
 from ..engine.simulation import Meta, Simulation
 from ..scene.loading import SceneError
@@ -43,6 +44,7 @@ def spec_for(scene) -> st.StepperSpec:
         relaxation="relaxation" in pipe,
         friction="friction" in pipe,
         reorder_interval=scene.integrator.reorder_interval,
+        density=DENSITY_MODES[scene.integrator.density],
     )
 
 
@@ -153,7 +155,8 @@ def describe_pipeline(scene) -> str:
     ]
     for name in scene.pipeline:
         if name == "pressure":
-            lines.append(f"  pressure     density summation (10), EOS (5): c_s = {m.sound_speed} m/s, gamma = {m.gamma}")
+            how = "summation (10)" if scene.integrator.density == "summation" else "continuity, exact pair increments"
+            lines.append(f"  pressure     density {how}, EOS (5): c_s = {m.sound_speed} m/s, gamma = {m.gamma}")
         elif name == "dissipation":
             lines.append(f"  dissipation  Monaghan: mu = {scene.dissipation.mu}, eps = {scene.dissipation.eps}")
         elif name == "friction":

@@ -13,6 +13,7 @@ import numba
 import numpy as np
 
 from . import stepper as st
+from .continuity import CONTINUITY
 from .eos import specific_internal_energy
 from .neighbours import Grid
 from .observer import Frame, Wall
@@ -112,6 +113,9 @@ class Simulation:
         self.tmp_sca = np.zeros(n, dtype=f)
         self.tmp_id = np.zeros(n, dtype=np.int64)
         self.bin_acc = np.zeros((max(n_fixed, 1), 5), dtype=np.float64)
+        # density by continuity: each grain's old sum T of the exact pair increments
+        continuity = spec.pressure and spec.density == CONTINUITY
+        self.cont_t = np.zeros(n if continuity else 0, dtype=f)
         # the grains' x (and u, rho, 1/rho, p) in cell order, for the neighbour loops
         self._xs = np.zeros((n, dim), dtype=f)
         self._vs = np.zeros((n if spec.dissipation or spec.friction else 0, dim), dtype=f)
@@ -161,7 +165,7 @@ class Simulation:
             self.walls, self.params, self.dom_lo, self.dom_hi,
             g.origin, 1.0 / g.cell, g.shape, g.strides, g.offsets,
             self.cell_of, self.cell_start, self.order, self.bcell_of, self.bcell_start, self.border,
-            self.tmp_vec, self.tmp_sca, self.tmp_id, self.bin_acc,
+            self.tmp_vec, self.tmp_sca, self.tmp_id, self.bin_acc, self.cont_t,
             self._xs, self._vs, self._rs, self._irs, self._ps, self._pos_of, self._flag, self._nbr, self._nbr_n,
             self.clock, self.acc, self.status, float(t_end), int(max_steps),
         )  # fmt: skip
@@ -314,7 +318,12 @@ class Simulation:
         )  # fmt: skip
 
     # ------------------------------------------------------------------ state
-    _STATE_ARRAYS = ("x", "v", "a", "a_diss", "a_fric", "a_bnd", "rho", "p", "ids", "walls", "params", "clock", "acc")
+    #: brho (the bottom particles' densities weigh the next step's pair increments) and
+    #: cont_t are state of density by continuity only; summation recomputes brho each step
+    #: brho (the bottom particles' densities weigh the next step's pair increments) and
+    #: cont_t are state of density by continuity; summation recomputes brho every step
+    _STATE_ARRAYS = ("x", "v", "a", "a_diss", "a_fric", "a_bnd", "rho", "p", "ids", "walls", "params", "clock", "acc",
+                     "brho", "cont_t")  # fmt: skip
 
     def save(self, path) -> None:
         """Write the whole engine state to ``path`` (.npz). Restoring it into a
@@ -333,7 +342,7 @@ class Simulation:
                 raise ValueError(f"state file version {int(z['version'])}, expected {STATE_VERSION}")
             for k in self._STATE_ARRAYS:
                 cur = getattr(self, k)
-                if k not in z.files and cur.size == 0:
+                if k not in z.files and (cur.size == 0 or (k == "brho" and not self.cont_t.size)):
                     continue  # a state written before the field existed, for a scene without it
                 new = z[k]
                 if new.shape != cur.shape or new.dtype != cur.dtype:

@@ -12,7 +12,9 @@ Per step (MODEL.md "Time integration"), with dt = C_u d / (c_s + max|u|):
     u <- u + a dt/2             (kick; the work of each force family is booked)
     x <- x + u dt               (drift; wall-crossing and domain checks)
     walls and gate move         (mirror ghosts are rebuilt at the new positions)
-    rho_i = sum_j m W_ij        (10), ghosts and bottom particles included
+    rho_i = sum_j m W_ij        (10), ghosts and bottom particles included; or, with
+                                density "continuity", each pair's increment integrated
+                                exactly over the step (MODEL.md 5, engine/continuity.py)
     P_i = EOS(rho_i)            (5); bottom P extrapolated from the grains above
     a_i = -sum_j m [(P_i+P_j)/(rho_i rho_j) + Pi_ij] grad_i W_ij + g    (11)
     a_i += friction_i           (effect "friction": regularised Coulomb, see below)
@@ -50,6 +52,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
+from .continuity import CONTINUITY, continuity_density, continuity_memory
 from .eos import density_from_pressure, pressure
 from .kernels import SUPPORT_TOL, kernel_df, kernel_f_q2
 from .neighbours import build_cell_list, cell_index, sort_into_cells
@@ -127,6 +130,7 @@ class StepperSpec:
     relaxation: bool
     friction: bool = False
     reorder_interval: int = 16
+    density: int = 0  # continuity.SUMMATION (10) or continuity.CONTINUITY
 
 
 @functools.lru_cache(maxsize=None)
@@ -147,6 +151,7 @@ def make_stepper(spec: StepperSpec):
     FRICTION = spec.friction
     VEL = spec.dissipation or spec.friction  # the force pass reads velocities
     REORDER = spec.reorder_interval
+    CONT = spec.pressure and spec.density == CONTINUITY
     # the middle one of the 3^(D-1) rows of 3 cells (Grid.offsets is sorted): the
     # grain's own row
     O_MID = (3 ** (DIM - 1) // 2) * 3
@@ -160,7 +165,7 @@ def make_stepper(spec: StepperSpec):
         walls, params, dom_lo, dom_hi,
         origin, inv_cell, shape, strides, offsets,
         cell_of, cell_start, order, bcell_of, bcell_start, border,
-        tmp_vec, tmp_sca, tmp_id, bin_acc,
+        tmp_vec, tmp_sca, tmp_id, bin_acc, cont_t,
         xs, vs, rs, irs, ps, pos_of, flag, nbr, nbr_n,
         clock, acc, status, t_end, max_steps,
     ):  # fmt: skip
@@ -330,6 +335,11 @@ def make_stepper(spec: StepperSpec):
                         tmp_sca[s] = p[order[s]]
                     for s in prange(n):
                         p[s] = tmp_sca[s]
+                    if CONT:
+                        for s in prange(n):
+                            tmp_sca[s] = cont_t[order[s]]
+                        for s in prange(n):
+                            cont_t[s] = tmp_sca[s]
                 for s in prange(n):
                     tmp_id[s] = ids[order[s]]
                 for s in prange(n):
@@ -401,6 +411,8 @@ def make_stepper(spec: StepperSpec):
             # to keep the bigger size for its next call.
             if PRESSURE:
                 frozen = params[P_FROZEN_DENSITY] != 0.0
+                # with continuity the summation gives the density at step 0 only
+                summed = not frozen and (not CONT or (step == 0 and not initialised))
                 while True:
                     cap = nbr.shape[1]
                     most = 0
@@ -448,7 +460,7 @@ def make_stepper(spec: StepperSpec):
                                     bcell_start[cc + 3], H2, inv_h2, row, cnt, s_w,
                                 )  # fmt: skip
                         nbr_n[i] = cnt
-                        if not frozen:
+                        if summed:
                             rho[i] = m * s_w * inv_hd
                             p[i] = pressure(rho[i], rho0, c2, gamma)
                         rs[si] = rho[i]
@@ -458,6 +470,11 @@ def make_stepper(spec: StepperSpec):
                         break
                     nbr = np.empty((nbr.shape[0], most + most // 2), dtype=np.int32)
                     status[4] = nbr.shape[1]
+                if CONT and not frozen and not summed:
+                    continuity_density(
+                        KERNEL, DERIV, DIM, n, m, rho0, c2, gamma, h, d_over_h, rho, p, cont_t, rs, irs, ps,
+                        tmp_sca, xs, order, nbr, nbr_n, bx, brho, bsrc, n_fixed, n_b,
+                    )  # fmt: skip
                 # ---- bottom particles: pressure extrapolated from the grains above --
                 if BOTTOM_ON:
                     # only the grains of the horizontal slab of cells that holds the
@@ -476,6 +493,9 @@ def make_stepper(spec: StepperSpec):
                 for k in range(n_fixed, n_b):
                     brho[k] = rho[bsrc[k]]
                     bp[k] = p[bsrc[k]]
+            if CONT:
+                # the old sum T of the next step's exact pair increments
+                continuity_memory(KERNEL, DERIV, DIM, n, m, h, d_over_h, cont_t, rs, xs, order, nbr, nbr_n, bx, brho)
 
             # ---- accelerations (11) over the neighbour list, with divergence checks --
             # grain-grain and grain-boundary pairs share one loop body; they differ in
