@@ -58,6 +58,7 @@ from numba import njit, prange
 
 from .eos import pressure
 from .kernels import COMPOSITE, DERIV_COMPOSITE, MULLER, kernel_f, spline_sigma
+from .neighbours import dist2
 
 SUMMATION, CONTINUITY = 0, 1
 DENSITY_MODES = {"summation": SUMMATION, "continuity": CONTINUITY}
@@ -94,26 +95,13 @@ def _wc_sum(kind, deriv, dim, i, si, xs, rho_s, bx, brho, nbr, nbr_n, h, d_over_
     for k in range(nbr_n[i]):
         s = nbr[i, k]
         if s >= 0:
-            r2 = _dist2(dim, xi0, xi1, xi2, xs, s)
+            r2 = dist2(dim, xi0, xi1, xi2, xs, s)
             acc += kernel_wc(kind, deriv, dim, math.sqrt(r2) / h, d_over_h) / rho_s[s]
         else:
             j = -1 - s
-            r2 = _dist2(dim, xi0, xi1, xi2, bx, j)
+            r2 = dist2(dim, xi0, xi1, xi2, bx, j)
             acc += kernel_wc(kind, deriv, dim, math.sqrt(r2) / h, d_over_h) / brho[j]
     return acc
-
-
-@njit(cache=True, inline="always")
-def _dist2(dim, xi0, xi1, xi2, xj, j):
-    dx = xi0 - xj[j, 0]
-    r2 = dx * dx
-    if dim > 1:
-        dx = xi1 - xj[j, 1]
-        r2 += dx * dx
-    if dim > 2:
-        dx = xi2 - xj[j, 2]
-        r2 += dx * dx
-    return r2
 
 
 @njit(cache=True, parallel=True)

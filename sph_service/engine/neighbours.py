@@ -64,6 +64,20 @@ def cell_index(xi, origin, inv_cell, shape, strides):
     return c
 
 
+@njit(cache=True, inline="always")
+def dist2(dim, xi0, xi1, xi2, xj, j):
+    """|x_i - x_j|^2 with x_i = (xi0, xi1, xi2) and x_j the row j of ``xj``."""
+    dx = xi0 - xj[j, 0]
+    r2 = dx * dx
+    if dim > 1:
+        dx = xi1 - xj[j, 1]
+        r2 += dx * dx
+    if dim > 2:
+        dx = xi2 - xj[j, 2]
+        r2 += dx * dx
+    return r2
+
+
 @njit(cache=True)
 def build_cell_list(x, n, origin, inv_cell, shape, strides, cell_of, cell_start, order):
     """Bin the first ``n`` rows of ``x`` (stable counting sort).

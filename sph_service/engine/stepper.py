@@ -55,7 +55,7 @@ from numba import njit, prange
 from .continuity import CONTINUITY, continuity_density, continuity_memory
 from .eos import density_from_pressure, pressure
 from .kernels import SUPPORT_TOL, kernel_df, kernel_f_q2
-from .neighbours import build_cell_list, cell_index, sort_into_cells
+from .neighbours import build_cell_list, cell_index, dist2, sort_into_cells
 
 # --- params[] layout (all SI units) -------------------------------------------------
 P_H = 0  # smoothing length h [m]
@@ -809,20 +809,6 @@ def max_speed2(v, n):
             s2 += v[i, k] * v[i, k]
         vmax2 = max(vmax2, s2)
     return vmax2
-
-
-@njit(cache=True, inline="always")
-def dist2(dim, xi0, xi1, xi2, xj, j):
-    """|x_i - x_j|^2 with x_i = (xi0, xi1, xi2) and x_j the row j of ``xj``."""
-    dx = xi0 - xj[j, 0]
-    r2 = dx * dx
-    if dim > 1:
-        dx = xi1 - xj[j, 1]
-        r2 += dx * dx
-    if dim > 2:
-        dx = xi2 - xj[j, 2]
-        r2 += dx * dx
-    return r2
 
 
 @njit(cache=True)
