@@ -158,6 +158,12 @@ def _mount_optional(sub):
     except ImportError:
         pass
     try:
+        from .study.cli import add_study_parser
+
+        add_study_parser(sub)
+    except ImportError:
+        pass
+    try:
         from .clients.cli import add_client_parsers
 
         add_client_parsers(sub)
