@@ -30,6 +30,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from statistics import median
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # as the service runs (sph_service/service/cli.py)
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -44,7 +45,9 @@ from sph_service.protocol import Keys, zenoh_config  # noqa: E402
 from sph_service.runner import run_scene  # noqa: E402
 from sph_service.scene import load_scene  # noqa: E402
 from sph_service.service.background import BackgroundObserver  # noqa: E402
+from sph_service.service.execution import SimTimeFlush  # noqa: E402
 from sph_service.service.publisher import FramePublisher  # noqa: E402
+from sph_service.service.server import SWITCH_INTERVAL_S, ServiceOptions  # noqa: E402
 
 TANK = {"geometry.per_layer": 316, "geometry.layers": 316, "geometry.domain_height": 5.0,
         "geometry.jitter": 0.1, "limits.max_particles": 10_000_000, "output.frame_interval": 1.0 / 30.0}
@@ -100,11 +103,17 @@ def make_observers(parts, session, keys: Keys, out: Path, rid: str) -> dict[str,
     return {name: InCall(make[name]()) for name in parts}
 
 
-def as_the_service_attaches(obs: dict[str, "InCall"], inline: bool = False) -> list:
-    """The recorders behind a BackgroundObserver, the publisher beside it (execution.py);
-    ``inline``: the recorders on the engine thread instead, for comparison."""
+def as_the_service_attaches(obs: dict[str, "InCall"], inline: bool = False, flush_sim_s: float = 0.0) -> list:
+    """The recorders behind a BackgroundObserver, the engine waiting for their flush every
+    ``flush_sim_s`` simulated seconds (SimTimeFlush), the publisher beside them
+    (execution.py); ``inline``: the recorders on the engine thread instead, for comparison."""
     recorders = [o for name, o in obs.items() if name != "publisher"]
-    attached = [Fanout(recorders) if inline else BackgroundObserver(Fanout(recorders))] if recorders else []
+    attached = []
+    if recorders and inline:
+        attached.append(Fanout(recorders))
+    elif recorders:
+        background = BackgroundObserver(Fanout(recorders))
+        attached += [background, SimTimeFlush(background, [o.observer for o in recorders], flush_sim_s)]
     if "publisher" in obs:
         attached.append(Fanout([obs["publisher"]]))
     return attached
@@ -112,10 +121,10 @@ def as_the_service_attaches(obs: dict[str, "InCall"], inline: bool = False) -> l
 
 def fan_errors(attached) -> list:
     fan = attached.inner if isinstance(attached, BackgroundObserver) else attached
-    return fan.errors + getattr(attached, "errors", [])
+    return getattr(fan, "errors", []) + getattr(attached, "errors", [])
 
 
-def bench_case(name, scene, variants, repeats, session, keys, out: Path) -> dict:
+def bench_case(name, scene, variants, repeats, session, keys, out: Path, flush_sim_s: float) -> dict:
     walls = {v: [] for v in variants}
     cpus = {v: [] for v in variants}
     in_call = {v: [] for v in variants}
@@ -124,7 +133,7 @@ def bench_case(name, scene, variants, repeats, session, keys, out: Path) -> dict
         order = variants[k % len(variants):] + variants[:k % len(variants)]  # rotate: no order bias
         for v in order:
             obs = make_observers(VARIANTS[v], session, keys, out, f"bench-{name}-{v}-{k}")
-            attached = [InCall(a) for a in as_the_service_attaches(obs, v in INLINE)]  # as the engine sees them
+            attached = [InCall(a) for a in as_the_service_attaches(obs, v in INLINE, flush_sim_s)]  # as the engine sees them
             wall, cpu, res = timed_run(scene, attached)
             errors = [e for a in attached for e in fan_errors(a.observer)]
             assert not errors, errors
@@ -145,6 +154,7 @@ def bench_case(name, scene, variants, repeats, session, keys, out: Path) -> dict
         engine = calls.pop("engine_thread")
         row[v] = {
             "overhead_wall": (min(walls[v]) - bare_wall) / bare_wall,
+            "overhead_wall_median": (median(walls[v]) - median(walls["bare"])) / median(walls["bare"]),
             "overhead_cpu": (min(cpus[v]) - bare_cpu) / bare_cpu,
             "in_calls_ms_per_frame": {p: 1e3 * t / frames for p, t in calls.items()},
             "engine_thread_ms_per_frame": 1e3 * engine / frames,
@@ -162,11 +172,17 @@ def main(argv=None) -> int:
                         "publisher, observed_inline (recorders on the engine thread)")
     p.add_argument("--tank-end-time", type=float, default=2.0 / 30.0,
                    help="simulated seconds of the tank case (default 2/30: frames at 0, 1/30, 2/30)")
+    p.add_argument("--switch-interval", type=float, default=SWITCH_INTERVAL_S,
+                   help=f"sys.setswitchinterval [s] (default {SWITCH_INTERVAL_S}, the service's; Python's is 0.005)")
     p.add_argument("--threads", type=int, default=None,
                    help="numba threads of the run (default: all cores; the service gives a run cores // workers)")
+    p.add_argument("--flush-sim-interval", type=float, default=ServiceOptions.flush_sim_interval_s,
+                   help="simulated seconds between flushes the engine waits for, as `serve --flush-sim-interval` "
+                        f"(default {ServiceOptions.flush_sim_interval_s}, the service's; 0: wall clock only)")
     args = p.parse_args(argv)
     if args.threads:
         numba.set_num_threads(args.threads)
+    sys.setswitchinterval(args.switch_interval)
     variants = args.variants.split(",")
     assert variants[0] == "bare" and set(variants) <= set(VARIANTS), variants
     all_cases = cases(args.tank_end_time)
@@ -177,6 +193,8 @@ def main(argv=None) -> int:
                     "platform": platform.platform(), "python": platform.python_version(),
                     "load_average_at_start": os.getloadavg()},
         "flush_interval_s": 0.5,
+        "flush_sim_interval_s": args.flush_sim_interval,
+        "switch_interval_s": sys.getswitchinterval(),
         "cases": [],
     }
     with zenoh.open(zenoh_config(mode="peer", listen=[endpoint])) as pub_session, \
@@ -188,7 +206,7 @@ def main(argv=None) -> int:
             scene_name, overrides = all_cases[name]
             scene = load_scene(scene_name, overrides)
             run_scene(load_scene(scene_name, {**overrides, "end_time": scene.output.frame_interval}))  # warm-up
-            row = bench_case(name, scene, variants, args.repeats, pub_session, keys, Path(tmp))
+            row = bench_case(name, scene, variants, args.repeats, pub_session, keys, Path(tmp), args.flush_sim_interval)
             row["overrides"] = overrides
             report["cases"].append(row)
             print(json.dumps(row), file=sys.stderr, flush=True)

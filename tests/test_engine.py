@@ -191,6 +191,31 @@ def test_state_round_trip_bit_identical(tmp_path):
         np.testing.assert_array_equal(getattr(a, k), getattr(b, k))
 
 
+def test_parallel_stepper_equals_its_serial_twin():
+    """The time loop compiled with numba's parallel loops (on 2 threads) and its serial
+    twin compute the same steps: every per-grain sum runs in the same order in both,
+    so positions, velocities and densities agree bit for bit; only the energy
+    accumulators (sums over grains in another order) differ, by round-off (1e-12)."""
+    import numba
+
+    kw = dict(geometry__layers=6, geometry__per_layer=7, geometry__jitter=0.15, geometry__channel_length=0.2,
+              gate__open_time=0.01)
+    serial, par = sim_of("paper_collapse", **kw), sim_of("paper_collapse", **kw)
+    assert not serial.parallel
+    par.parallel = True
+    threads = numba.get_num_threads()
+    numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
+    try:
+        par.advance_to(0.03)
+    finally:
+        numba.set_num_threads(threads)
+    serial.advance_to(0.03)
+    assert serial.step == par.step > 100
+    for k in ("x", "v", "rho", "p", "ids", "walls"):
+        np.testing.assert_array_equal(getattr(serial, k), getattr(par, k))
+    np.testing.assert_allclose(serial.acc, par.acc, rtol=1e-12, atol=1e-15)
+
+
 def test_neighbour_list_overflow_grows_and_changes_nothing():
     """A list too small for the neighbours is grown inside the step (the density pass
     runs again); results are bit-identical to a run with room from the start."""

@@ -434,6 +434,43 @@ def test_recorders_are_called_on_one_background_thread_in_order():
     assert len({c[1] for c in calls}) == 1 and calls[0][1] != threading.get_ident()
 
 
+@pytest.mark.parametrize("flush_seconds", [0.0, 0.003])
+def test_sim_time_flush_bounds_what_a_kill_loses(flush_seconds):
+    """Whenever the engine hands a frame on, a frame less than interval_s of simulated
+    time older is flushed (the bound of `serve --flush-sim-interval`), whether the
+    recorders keep up or fall
+    behind (each flush takes 3 ms of wall-clock time while the engine does no work)."""
+    from tests._synthetic import make_frame, make_info
+
+    from sph_service.service.background import BackgroundObserver
+    from sph_service.service.execution import SimTimeFlush
+
+    class Recorder:
+        def __init__(self):
+            self.last = None  # simulated time of the newest frame recorded
+            self.flushed = [-1.0]  # frame times on disk at each flush
+
+        def on_frame(self, frame):
+            self.last = frame.time
+
+        def flush(self):
+            time.sleep(flush_seconds)  # a slow disk: the recorders' thread falls behind
+            self.flushed.append(self.last)
+
+    info, rec = make_info(), Recorder()
+    bg = BackgroundObserver(rec, max_pending=64)
+    flush = SimTimeFlush(bg, [rec], interval_s=0.1)
+    for i in range(60):  # frames 0.01 s apart
+        frame = make_frame(info, i)
+        bg.on_frame(frame)
+        flush.on_frame(frame)
+        assert max(rec.flushed) > frame.time - 0.1, (frame.time, rec.flushed)
+    bg.close()
+    assert len(rec.flushed) - 1 <= 60 // 5 + 2  # a flush every interval_s / 2, no more
+    if flush_seconds > 0.0:
+        assert flush.waits > 0  # it did wait: the bound is enforced, not assumed
+
+
 def test_hydrostatic_check(svc):
     hydro = pytest.importorskip("sph_service.checks.hydrostatic")
     from sph_service.scene import load_scene

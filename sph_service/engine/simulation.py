@@ -2,7 +2,7 @@
 
 A :class:`Simulation` owns the grain arrays and the compiled time loop. It knows
 nothing of files except its own ``.npz`` state; runs with observers live in
-:mod:`sph_service.engine.run`.
+:mod:`sph_service.runner`.
 """
 
 from __future__ import annotations
@@ -20,7 +20,9 @@ from .observer import Frame, Wall
 
 STATE_VERSION = 1
 
-#: below this many grains the time loop runs on one thread (see Simulation._call)
+#: below this many grains the time loop is the serial twin of the stepper (make_stepper):
+#: each parallel loop costs a fork/join that outweighs the work of a few thousand grains
+#: (and stalls on a busy machine), and the serial loop never waits for the GIL
 SERIAL_BELOW = 4000
 
 
@@ -65,7 +67,11 @@ class Meta:
 class Simulation:
     """Grains, boundaries and the compiled stepper of one scene."""
 
-    def __init__(self, spec, params, meta, x, v, walls, bottom, b_origin, b_count, dom_lo, dom_hi, dtype):
+    def __init__(self, spec, params, meta, x, v, walls, bottom, b_origin, b_count, dom_lo, dom_hi, dtype,
+                 parallel: bool | None = None):
+        """parallel: run the time loop on numba's threads when there are more than one
+        (None: when there are at least SERIAL_BELOW grains); otherwise, and always on a
+        single numba thread, the serial twin runs (stepper.make_stepper)."""
         self.spec = spec
         self.meta = meta
         self.params = np.ascontiguousarray(params, dtype=np.float64)
@@ -131,7 +137,7 @@ class Simulation:
         self.clock = np.zeros(3, dtype=np.float64)  # t [s], step, forces initialised
         self.acc = np.zeros(st.N_ACC, dtype=np.float64)
         self.status = np.zeros(5, dtype=np.int64)  # code, step, grain, n_boundary, list size
-        self._advance = st.make_stepper(spec)
+        self.parallel = n >= SERIAL_BELOW if parallel is None else bool(parallel)
         self.energy0 = None
 
     # ------------------------------------------------------------------ stepping
@@ -144,21 +150,9 @@ class Simulation:
         return int(self.clock[1])
 
     def _call(self, t_end: float, max_steps: int) -> int:
-        # Small scenes run on one thread: each parallel pass costs a fork/join that
-        # outweighs the work of a few thousand grains (and stalls on a busy machine).
-        if self.n < SERIAL_BELOW:
-            nt = numba.get_num_threads()
-            if nt > 1:
-                numba.set_num_threads(1)
-                try:
-                    return self._call_compiled(t_end, max_steps)
-                finally:
-                    numba.set_num_threads(nt)
-        return self._call_compiled(t_end, max_steps)
-
-    def _call_compiled(self, t_end: float, max_steps: int) -> int:
         g = self.grid
-        code = self._advance(
+        advance = st.make_stepper(self.spec, self.parallel and numba.get_num_threads() > 1)
+        code = advance(
             self.x, self.v, self.a, self.a_diss, self.a_fric, self.a_bnd, self.rho, self.p, self.ids,
             self.bx, self.bv, self.brho, self.bp, self.bsrc, self.bwall, self.n_fixed,
             self.b_origin, self.b_count,

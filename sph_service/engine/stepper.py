@@ -47,6 +47,7 @@ from __future__ import annotations
 
 import functools
 import math
+import types
 from dataclasses import dataclass
 
 import numpy as np
@@ -134,8 +135,17 @@ class StepperSpec:
 
 
 @functools.lru_cache(maxsize=None)
-def make_stepper(spec: StepperSpec):
-    """Compile (or load from numba's cache) the time loop for one scene structure."""
+def make_stepper(spec: StepperSpec, parallel: bool = True):
+    """Compile (or load from numba's cache) the time loop for one scene structure.
+
+    parallel: True compiles the ``prange`` loops as OpenMP loops over numba's threads;
+    False compiles them as plain loops, for scenes too small to gain from threads.
+    The serial twin also never touches the GIL while it runs: numba's parallel loops
+    take the GIL for an instant at every launch (numba/np/ufunc/parallel.py, the
+    gufunc wrapper calls PyGILState_Ensure), so a parallel loop beside a busy Python
+    thread -- a recorder, a service handler -- waits for that thread's switch
+    interval (5 ms by default) at every one of its many launches per step.
+    """
     DIM = spec.dim
     VERT = spec.dim - 1  # the last axis is vertical (x in 1D, y in 2D, z in 3D)
     KERNEL = spec.kernel
@@ -157,7 +167,6 @@ def make_stepper(spec: StepperSpec):
     O_MID = (3 ** (DIM - 1) // 2) * 3
     W0 = kernel_f_q2.py_func(KERNEL, DIM, 0.0)  # sigma_D f(0), the self term of (10)
 
-    @njit(cache=True, parallel=True, fastmath=False, nogil=True)
     def advance(
         x, v, a, a_diss, a_fric, a_bnd, rho, p, ids,
         bx, bv, brho, bp, bsrc, bwall, n_fixed,
@@ -726,7 +735,13 @@ def make_stepper(spec: StepperSpec):
         status[3] = n_b
         return OK
 
-    return advance
+    if parallel:
+        return njit(cache=True, parallel=True, fastmath=False, nogil=True)(advance)
+    # A name of its own: numba's cache index keys on the function (qualified name,
+    # bytecode, closure) and not on the compile flags, so the twins must differ in name.
+    serial = types.FunctionType(advance.__code__, advance.__globals__, "advance_serial", None, advance.__closure__)
+    serial.__qualname__ = advance.__qualname__ + "_serial"
+    return njit(cache=True, fastmath=False, nogil=True)(serial)
 
 
 @njit(cache=True)

@@ -70,9 +70,10 @@ class BackgroundObserver:
         self._put("on_end", status, metrics)
         self.close()
 
-    def call_and_wait(self, fn) -> None:
-        """Call ``fn()`` on the worker thread once every call handed over before it was
-        made, and wait until it returned (a barrier: e.g. flush what was recorded)."""
+    def call_soon(self, fn) -> threading.Event:
+        """Hand ``fn()`` to the worker thread, to be called after every call handed over
+        before it; return at once with an Event set when ``fn`` has returned (or at once
+        if the worker thread is gone)."""
         done = threading.Event()
 
         def call():
@@ -83,8 +84,19 @@ class BackgroundObserver:
 
         if self._thread.is_alive():
             self._put("call", call)
-            while not done.wait(0.5) and self._thread.is_alive():
-                pass
+        else:
+            done.set()
+        return done
+
+    def wait(self, done: threading.Event) -> None:
+        """Wait until ``done`` is set, or the worker thread is gone."""
+        while not done.wait(0.5) and self._thread.is_alive():
+            pass
+
+    def call_and_wait(self, fn) -> None:
+        """Call ``fn()`` on the worker thread once every call handed over before it was
+        made, and wait until it returned (a barrier: e.g. flush what was recorded)."""
+        self.wait(self.call_soon(fn))
 
     def close(self, timeout: float | None = None) -> None:
         """Handle what is pending, then stop the thread. Idempotent."""

@@ -11,7 +11,9 @@ record current for status queries.
 
 from __future__ import annotations
 
+import collections
 import json
+import math
 import os
 import threading
 import time
@@ -118,19 +120,26 @@ class RunTracker:
 
 class SimTimeFlush:
     """Observer placed after the recorders' BackgroundObserver and before the publisher:
-    on the first frame ``interval_s`` of simulated time after the last flushed one, the
-    engine waits until the recorders have recorded and flushed it.
+    it bounds what a kill of the service loses to ``interval_s`` of simulated time.
 
-    So every frame published (or reached by the engine) lies less than ``interval_s``
-    of simulated time after a frame that is on disk: a kill loses less than that much
-    simulated time, whatever the wall-clock schedule (``flush_interval_s``) does.
+    Every frame the engine hands on (to the publisher, to the next step) lies less than
+    ``interval_s`` of simulated time after a frame that the recorders have flushed to
+    the OS, whatever the wall-clock schedule (``flush_interval_s``) does. The flushes
+    are pipelined: one is requested on the recorders' thread every ``interval_s / 2``
+    of simulated time without waiting, and the engine waits only when the newest
+    finished flush is ``interval_s`` or more behind the frame in hand -- that is, when
+    the recorders have fallen behind. (A blocking flush every ``interval_s`` would make
+    the engine stand still for each of rerun's ~2 ms flush round trips.)
     """
 
     def __init__(self, background: BackgroundObserver, recorders, interval_s: float):
         self.background = background
         self.recorders = recorders
         self.interval_s = float(interval_s)
-        self._last = 0.0  # on_start flushes: the run's start is on disk
+        self._pending: collections.deque = collections.deque()  # (frame time [s], Event), oldest first
+        self._flushed = -math.inf  # simulated time [s] of the newest frame flushed
+        self._requested = 0.0  # simulated time of the newest frame a flush was requested for
+        self.waits = 0  # frames the engine had to wait at (the recorders were behind)
         self.errors: list[ObserverError] = []  # what a recorder's flush raised
 
     def _flush(self) -> None:
@@ -140,13 +149,36 @@ class SimTimeFlush:
             except Exception as exc:
                 self.errors.append(ObserverError(r, "flush", exc, traceback.format_exc()))
 
+    def _request(self, t: float) -> None:
+        self._pending.append((t, self.background.call_soon(self._flush)))
+        self._requested = t
+
+    def _collect(self) -> None:
+        while self._pending and self._pending[0][1].is_set():
+            self._flushed = self._pending.popleft()[0]
+
     def on_start(self, info) -> None:
         pass
 
     def on_frame(self, frame) -> None:
-        if self.interval_s > 0 and frame.time - self._last >= self.interval_s * (1 - 1e-9):
-            self.background.call_and_wait(self._flush)
-            self._last = float(frame.time)
+        if self.interval_s <= 0:
+            return
+        t, tol = float(frame.time), 1e-9 * self.interval_s
+        if t - self._requested >= 0.5 * self.interval_s - tol:
+            self._request(t)
+        self._collect()
+        need = t - self.interval_s + tol  # the newest flushed frame must be later than this
+        if self._flushed > need:
+            return
+        self.waits += 1
+        if not any(r > need for r, _ in self._pending):
+            self._request(t)  # frames farther apart than interval_s / 2
+        while self._pending and self._flushed <= need:
+            r, done = self._pending[0]
+            self.background.wait(done)
+            if not done.is_set():  # the recorders' thread is gone: nothing to wait for
+                return
+            self._collect()
 
     def on_log(self, time, level, message) -> None:
         pass

@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 import queue
 import re
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -150,6 +151,7 @@ class Service:
         for run in recover_runs(self.recordings):  # runs of earlier lives of the service, in id order
             self._runs[run.run_id] = run
         _threadsafe_numba()
+        sys.setswitchinterval(SWITCH_INTERVAL_S)
         k = self.keys
         handlers: dict[str, Callable[[zenoh.Query], None]] = {
             k.info: self._on_info,
@@ -454,6 +456,14 @@ def _hydrostatic_check():
     except ImportError:
         return None
     return hydrostatic_check
+
+
+#: Python's GIL switch interval in the service [s] (Python's default: 0.005). Runs of
+#: 4000 grains or more use numba's parallel loops, and each loop launch takes the GIL for
+#: an instant (numba/np/ufunc/parallel.py): beside a recorder or a request handler busy
+#: in Python, it waits up to one switch interval, many times a step. Measured with
+#: benchmarks/service.py on the 10^5-grain tank: rerun's time per frame 133 -> 34 ms.
+SWITCH_INTERVAL_S = 0.0005
 
 
 def _threadsafe_numba() -> None:
