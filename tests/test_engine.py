@@ -23,6 +23,11 @@ def randomise(sim, seed=0, speed=0.3):
     sim.v[:] = rng.normal(0.0, speed, sim.v.shape)
 
 
+#: the paper's collapse, small, with Wendland C2 at h = 1.3 d (about 20 neighbours)
+WIDE = dict(geometry__layers=4, geometry__per_layer=5, geometry__jitter=0.15, geometry__channel_length=0.2,
+            kernel__kind="wendland_c2", kernel__smoothing_scale=1.3)
+
+
 @pytest.mark.parametrize(
     "name,overrides",
     [
@@ -31,6 +36,9 @@ def randomise(sim, seed=0, speed=0.3):
         ("paper_collapse", dict(geometry__layers=4, geometry__per_layer=5, geometry__jitter=0.15,
                                 geometry__channel_length=0.2, kernel__derivative="analytic")),
         ("column_1d", dict(geometry__layers=8, geometry__jitter=0.2)),
+        # a wide kernel (support 2h): the density pass keeps each pair's (dW/dr)/r for
+        # the force pass (stepper.stores_pair_gradients)
+        ("paper_collapse", WIDE),
         ("collapse_3d", dict(geometry__layers=3, geometry__per_layer=3, geometry__jitter=0.15)),
     ],
 )
@@ -88,6 +96,23 @@ def test_coincident_grains_are_separated_without_nan():
     assert np.all(np.isfinite(sim.x)) and np.all(np.isfinite(sim.v))
     d2 = ((sim.x[:, None, :] - sim.x[None, :, :]) ** 2).sum(-1) + np.eye(sim.n)
     assert d2.min() > 0.0
+
+
+def test_wide_kernel_coincident_grains_match_reference():
+    """Coincident grains with a wide kernel (the force pass takes dW/dr of a coincident
+    pair from the density pass, not (dW/dr)/r): finite, and equal to the reference.
+    Wendland's dW/dr is 0 at r = 0, so such a pair only separates through its
+    other neighbours."""
+    sim = cluster(compression=0.03, jitter=0.0, derivative="analytic", geometry={"coincident_pairs": 2},
+                  kernel={"kind": "wendland_c2", "smoothing_scale": 1.3})  # fmt: skip
+    randomise(sim, seed=5)
+    sim.initialise()
+    rho, p, a = forces_reference(sim)
+    assert np.all(np.isfinite(sim.a)) and p.max() > 0.0
+    np.testing.assert_allclose(sim.rho, rho, rtol=1e-12)
+    np.testing.assert_allclose(sim.a, a, rtol=1e-9, atol=1e-9 * np.abs(a).max())
+    sim.advance_to(1.0, max_steps=100)
+    assert np.all(np.isfinite(sim.x)) and np.all(np.isfinite(sim.v))
 
 
 def _energy_drift(derivative, steps=5000):
@@ -216,16 +241,22 @@ def test_parallel_stepper_equals_its_serial_twin():
     np.testing.assert_allclose(serial.acc, par.acc, rtol=1e-12, atol=1e-15)
 
 
-def test_neighbour_list_overflow_grows_and_changes_nothing():
+@pytest.mark.parametrize("wide", [False, True])
+def test_neighbour_list_overflow_grows_and_changes_nothing(wide):
     """A list too small for the neighbours is grown inside the step (the density pass
-    runs again); results are bit-identical to a run with room from the start."""
-    kw = dict(geometry__layers=4, geometry__per_layer=5, geometry__jitter=0.15, geometry__channel_length=0.2)
+    runs again); results are bit-identical to a run with room from the start. With a
+    wide kernel the pair gradients (nbr_f) grow with the list."""
+    kw = WIDE if wide else dict(geometry__layers=4, geometry__per_layer=5, geometry__jitter=0.15,
+                                geometry__channel_length=0.2)  # fmt: skip
     a = sim_of("paper_collapse", **kw)
     b = sim_of("paper_collapse", **kw)
+    assert (b._nbr_f.shape == b._nbr.shape) == wide
     b._nbr = np.zeros((b.n, 1), dtype=np.int32)
     a.advance_to(1.0, max_steps=40)
     b.advance_to(1.0, max_steps=40)
     assert b._nbr.shape[1] > 1  # the caller kept the size the stepper needed
+    if wide:
+        assert b._nbr_f.shape == b._nbr.shape
     for k in ("x", "v", "rho", "p", "a", "ids"):
         np.testing.assert_array_equal(getattr(a, k), getattr(b, k))
 

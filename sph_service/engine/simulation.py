@@ -134,6 +134,8 @@ class Simulation:
         n_list = n if spec.pressure else 0
         self._nbr = np.zeros((n_list, neighbour_capacity(dim, H, float(params[st.P_D]))), dtype=np.int32)
         self._nbr_n = np.zeros(n_list, dtype=np.int32)
+        # wide kernels: each listed pair's (dW/dr)/r, from the density pass to the force pass
+        self._nbr_f = np.zeros(self._nbr.shape if st.stores_pair_gradients(spec) else (0, 0), dtype=np.float64)
         self.clock = np.zeros(3, dtype=np.float64)  # t [s], step, forces initialised
         self.acc = np.zeros(st.N_ACC, dtype=np.float64)
         self.status = np.zeros(5, dtype=np.int64)  # code, step, grain, n_boundary, list size
@@ -161,12 +163,15 @@ class Simulation:
             self.cell_of, self.cell_start, self.order, self.bcell_of, self.bcell_start, self.border,
             self.tmp_vec, self.tmp_sca, self.tmp_id, self.bin_acc, self.cont_t,
             self._xs, self._vs, self._rs, self._irs, self._ps, self._pos_of, self._flag, self._nbr, self._nbr_n,
+            self._nbr_f,
             self.clock, self.acc, self.status, float(t_end), int(max_steps),
         )  # fmt: skip
         if self.status[4] > self._nbr.shape[1]:
             # some grain had more neighbours than the list holds: the stepper used a
             # bigger list for the rest of that call; keep that size from now on
             self._nbr = np.zeros((self._nbr.shape[0], int(self.status[4])), dtype=np.int32)
+            if self._nbr_f.size:
+                self._nbr_f = np.zeros(self._nbr.shape, dtype=np.float64)
         return code
 
     def initialise(self):

@@ -55,7 +55,7 @@ from numba import njit, prange
 
 from .continuity import CONTINUITY, continuity_density, continuity_memory
 from .eos import density_from_pressure, pressure
-from .kernels import SUPPORT_TOL, kernel_df, kernel_f_q2
+from .kernels import SUPPORT, SUPPORT_TOL, kernel_df, kernel_f, kernel_f_q2
 from .neighbours import build_cell_list, cell_index, dist2, sort_into_cells
 
 # --- params[] layout (all SI units) -------------------------------------------------
@@ -134,6 +134,13 @@ class StepperSpec:
     density: int = 0  # continuity.SUMMATION (10) or continuity.CONTINUITY
 
 
+def stores_pair_gradients(spec: StepperSpec) -> bool:
+    """Whether the stepper keeps each listed pair's (dW/dr)/r for the force pass
+    (``nbr_f``, the shape of the neighbour list): wide kernels (support beyond h)
+    without friction."""
+    return spec.pressure and SUPPORT[spec.kernel] > 1.0 and not spec.friction
+
+
 @functools.lru_cache(maxsize=None)
 def make_stepper(spec: StepperSpec, parallel: bool = True):
     """Compile (or load from numba's cache) the time loop for one scene structure.
@@ -165,6 +172,13 @@ def make_stepper(spec: StepperSpec, parallel: bool = True):
     # the middle one of the 3^(D-1) rows of 3 cells (Grid.offsets is sorted): the
     # grain's own row
     O_MID = (3 ** (DIM - 1) // 2) * 3
+    # Wide kernels (support 2h: ~60 candidates per grain in 2D, ~20 inside) evaluate the
+    # kernel for the pairs inside the support only, and keep each pair's (dW/dr)/r for
+    # the force pass, which then needs no square root and no kernel evaluation. The
+    # compact kernels (R = 1: ~10 candidates, 6-8 inside) keep the branch-free
+    # evaluation over all candidates, and the force pass its own root (fewer passes
+    # over memory). Friction needs the unit direction and keeps the plain force pass.
+    PAIR_F = stores_pair_gradients(spec)
     W0 = kernel_f_q2.py_func(KERNEL, DIM, 0.0)  # sigma_D f(0), the self term of (10)
 
     def advance(
@@ -175,7 +189,7 @@ def make_stepper(spec: StepperSpec, parallel: bool = True):
         origin, inv_cell, shape, strides, offsets,
         cell_of, cell_start, order, bcell_of, bcell_start, border,
         tmp_vec, tmp_sca, tmp_id, bin_acc, cont_t,
-        xs, vs, rs, irs, ps, pos_of, flag, nbr, nbr_n,
+        xs, vs, rs, irs, ps, pos_of, flag, nbr, nbr_n, nbr_f,
         clock, acc, status, t_end, max_steps,
     ):  # fmt: skip
         n = x.shape[0]
@@ -214,6 +228,8 @@ def make_stepper(spec: StepperSpec, parallel: bool = True):
         n_b = n_fixed
         status[0] = OK
         status[4] = nbr.shape[1]
+        if PAIR_F and (nbr_f.shape[0] != nbr.shape[0] or nbr_f.shape[1] < nbr.shape[1]):
+            nbr_f = np.empty((nbr.shape[0], nbr.shape[1]), dtype=np.float64)
         # max |u|^2 for the CFL step: here once, then in the fused end-of-step pass
         vmax2 = max_speed2(v, n)
 
@@ -445,29 +461,50 @@ def make_stepper(spec: StepperSpec, parallel: bool = True):
                         row = nbr[i]
                         s_w = W0  # the grain itself (r = 0)
                         cnt = 0
-                        # grains: each row of 3 cells is one contiguous range; the
-                        # middle row holds the grain itself, which is skipped
-                        for o in range(0, n_off, 3):
-                            cc = ci + offsets[o]
-                            lo = cell_start[cc]
-                            hi = cell_start[cc + 3]
-                            if o == O_MID:
-                                s_w, cnt = sum_w_grains(
-                                    KERNEL, DIM, xi0, xi1, xi2, xs, lo, s_self, H2, inv_h2, row, cnt, s_w
-                                )
-                                lo = s_self + 1
-                            s_w, cnt = sum_w_grains(
-                                KERNEL, DIM, xi0, xi1, xi2, xs, lo, hi, H2, inv_h2, row, cnt, s_w
-                            )
-                        # boundary particles (ghosts, bottom row): rows of their own
-                        # cell list, empty away from the walls and the bottom
-                        if BOUNDARY:
+                        if PAIR_F:
+                            # wide kernel: list the pairs inside the support with their
+                            # r^2 (branch-free), then evaluate W and (dW/dr)/r on those
+                            frow = nbr_f[i]
                             for o in range(0, n_off, 3):
                                 cc = ci + offsets[o]
-                                s_w, cnt = sum_w_boundary(
-                                    KERNEL, DIM, xi0, xi1, xi2, bx, border, bcell_start[cc],
-                                    bcell_start[cc + 3], H2, inv_h2, row, cnt, s_w,
-                                )  # fmt: skip
+                                lo = cell_start[cc]
+                                hi = cell_start[cc + 3]
+                                if o == O_MID:
+                                    cnt = list_grains(DIM, xi0, xi1, xi2, xs, lo, s_self, H2, row, frow, cnt)
+                                    lo = s_self + 1
+                                cnt = list_grains(DIM, xi0, xi1, xi2, xs, lo, hi, H2, row, frow, cnt)
+                            if BOUNDARY:
+                                for o in range(0, n_off, 3):
+                                    cc = ci + offsets[o]
+                                    cnt = list_boundary(
+                                        DIM, xi0, xi1, xi2, bx, border, bcell_start[cc], bcell_start[cc + 3], H2,
+                                        row, frow, cnt,
+                                    )  # fmt: skip
+                            s_w = pair_kernels(KERNEL, DERIV, DIM, frow, cnt, inv_h, d_over_h, inv_hd1, tiny2, s_w)
+                        else:
+                            # grains: each row of 3 cells is one contiguous range; the
+                            # middle row holds the grain itself, which is skipped
+                            for o in range(0, n_off, 3):
+                                cc = ci + offsets[o]
+                                lo = cell_start[cc]
+                                hi = cell_start[cc + 3]
+                                if o == O_MID:
+                                    s_w, cnt = sum_w_grains(
+                                        KERNEL, DIM, xi0, xi1, xi2, xs, lo, s_self, H2, inv_h2, row, cnt, s_w
+                                    )
+                                    lo = s_self + 1
+                                s_w, cnt = sum_w_grains(
+                                    KERNEL, DIM, xi0, xi1, xi2, xs, lo, hi, H2, inv_h2, row, cnt, s_w
+                                )
+                            # boundary particles (ghosts, bottom row): rows of their own
+                            # cell list, empty away from the walls and the bottom
+                            if BOUNDARY:
+                                for o in range(0, n_off, 3):
+                                    cc = ci + offsets[o]
+                                    s_w, cnt = sum_w_boundary(
+                                        KERNEL, DIM, xi0, xi1, xi2, bx, border, bcell_start[cc],
+                                        bcell_start[cc + 3], H2, inv_h2, row, cnt, s_w,
+                                    )  # fmt: skip
                         nbr_n[i] = cnt
                         if summed:
                             rho[i] = m * s_w * inv_hd
@@ -478,6 +515,8 @@ def make_stepper(spec: StepperSpec, parallel: bool = True):
                     if most <= cap:
                         break
                     nbr = np.empty((nbr.shape[0], most + most // 2), dtype=np.int32)
+                    if PAIR_F:
+                        nbr_f = np.empty((nbr.shape[0], nbr.shape[1]), dtype=np.float64)
                     status[4] = nbr.shape[1]
                 if CONT and not frozen and not summed:
                     continuity_density(
@@ -578,28 +617,41 @@ def make_stepper(spec: StepperSpec, parallel: bool = True):
                         if DISS:
                             vdx = (vi0 - vj0) * e0 + (vi1 - vj1) * e1 + (vi2 - vj2) * e2
                             den = 0.5 * (rhoi + rhoj) * (r2 + eps_h2)
-                        if r2 <= tiny2:
-                            # coincident pair: a fixed direction (by id; into the domain)
-                            r = 0.0
-                            e0, e1, e2 = coincident_direction(
-                                VERT, s, ids[i], ids, order, bsrc, bwall, walls, dom_lo, dom_hi
-                            )
-                            vdx = 0.0
-                        else:
-                            r = math.sqrt(r2)
+                        if PAIR_F:
+                            # (dW/dr)/r from the density pass: grad_i W_ij = that x x_ij,
+                            # so e stays x_ij (not normalised) and g_ carries the 1/r
+                            if r2 <= tiny2:
+                                # coincident pair: the density pass stored dW/dr itself
+                                e0, e1, e2 = coincident_direction(
+                                    VERT, s, ids[i], ids, order, bsrc, bwall, walls, dom_lo, dom_hi
+                                )
+                                vdx = 0.0
                             if DISS:
-                                # one division gives both 1/r and 1/den (the divider is
-                                # the bottleneck of this loop)
-                                inv = 1.0 / (r * den)
-                                inv_r = inv * den
-                                inv_den = inv * r
+                                inv_den = 1.0 / den
+                            g_ = -m * nbr_f[i, k]
+                        else:
+                            if r2 <= tiny2:
+                                # coincident pair: a fixed direction (by id; into the domain)
+                                r = 0.0
+                                e0, e1, e2 = coincident_direction(
+                                    VERT, s, ids[i], ids, order, bsrc, bwall, walls, dom_lo, dom_hi
+                                )
+                                vdx = 0.0
                             else:
-                                inv_r = 1.0 / r
-                            e0 *= inv_r
-                            e1 *= inv_r
-                            e2 *= inv_r
-                        dwdr = kernel_df(KERNEL, DERIV, DIM, r * inv_h, d_over_h) * inv_hd1
-                        g_ = -m * dwdr
+                                r = math.sqrt(r2)
+                                if DISS:
+                                    # one division gives both 1/r and 1/den (the divider is
+                                    # the bottleneck of this loop)
+                                    inv = 1.0 / (r * den)
+                                    inv_r = inv * den
+                                    inv_den = inv * r
+                                else:
+                                    inv_r = 1.0 / r
+                                e0 *= inv_r
+                                e1 *= inv_r
+                                e2 *= inv_r
+                            dwdr = kernel_df(KERNEL, DERIV, DIM, r * inv_h, d_over_h) * inv_hd1
+                            g_ = -m * dwdr
                         f = (pi_ + pj) * inv_rhoi * inv_rhoj  # (P_i + P_j) / (rho_i rho_j)
                         gf = g_ * f
                         if grain:
@@ -842,6 +894,51 @@ def sum_w_grains(kind, dim, xi0, xi1, xi2, xs, lo, hi, H2, inv_h2, row, cnt, s_w
         row[cnt] = s
         cnt += inside
     return s_w, cnt
+
+
+@njit(cache=True, inline="always")
+def list_grains(dim, xi0, xi1, xi2, xs, lo, hi, H2, row, frow, cnt):
+    """Append the cell-ordered grains lo..hi-1 within the support to ``row``, with their
+    r^2 in ``frow`` (branch-free: both are written for every candidate, the count grows
+    only for those inside; the rows have room for all). Returns the new count."""
+    for s in range(lo, hi):
+        r2 = dist2(dim, xi0, xi1, xi2, xs, s)
+        row[cnt] = s
+        frow[cnt] = r2
+        cnt += r2 <= H2
+    return cnt
+
+
+@njit(cache=True, inline="always")
+def list_boundary(dim, xi0, xi1, xi2, bx, border, lo, hi, H2, row, frow, cnt):
+    """:func:`list_grains` over boundary particles border[lo:hi], appended as -1 - j."""
+    for sb in range(lo, hi):
+        j = border[sb]
+        r2 = dist2(dim, xi0, xi1, xi2, bx, j)
+        row[cnt] = -1 - j
+        frow[cnt] = r2
+        cnt += r2 <= H2
+    return cnt
+
+
+@njit(cache=True, inline="always")
+def pair_kernels(kind, deriv, dim, frow, cnt, inv_h, d_over_h, inv_hd1, tiny2, s_w):
+    """Over one grain's listed pairs, frow[:cnt] = r^2 on entry: s_w + sum sigma_D f(q)
+    (the density sum (10) without 1/h^D), and frow[k] is overwritten with the pair's
+    (dW/dr) / r [1/m^(D+2)] -- or dW/dr itself for a coincident pair (r^2 <= tiny2),
+    whose direction the force pass chooses. Returns s_w."""
+    for k in range(cnt):
+        r2 = frow[k]
+        if r2 <= tiny2:
+            q = 0.0
+            inv_r = 1.0
+        else:
+            r = math.sqrt(r2)
+            q = r * inv_h
+            inv_r = 1.0 / r
+        s_w += kernel_f(kind, dim, q)
+        frow[k] = kernel_df(kind, deriv, dim, q, d_over_h) * inv_hd1 * inv_r
+    return s_w
 
 
 @njit(cache=True)
