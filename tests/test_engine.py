@@ -290,3 +290,17 @@ def test_gate_lifted_at_speed_lets_grains_out_underneath():
     assert sim.walls[g, st.W_YLOW] == pytest.approx(0.2 * 0.28, rel=1e-9)
     out = sim.x[:, 0] > sim.walls[g, st.W_POS]
     assert 0 < out.sum() < sim.n  # some grains passed underneath, not all
+
+
+@pytest.mark.parametrize("gamma", [1.0, 2.0, 7.0, 7.5, 16.0, 17.0])
+def test_pressure_integer_gamma_equals_pow(gamma):
+    """EOS (5) with an integer gamma takes repeated squaring instead of pow(): the same
+    pressure to round-off, compressed and (cut at 0) expanded."""
+    from sph_service.engine.eos import pressure, pressure_reference
+
+    rho0, c = 1000.0, 22.0
+    rho = rho0 * np.linspace(0.9, 1.1, 41)
+    got = np.array([pressure(r, rho0, c * c, gamma) for r in rho])
+    ref = pressure_reference(rho, rho0, c, gamma)
+    np.testing.assert_allclose(got, ref, rtol=1e-13, atol=1e-12 * ref.max())
+    assert np.all(got[rho < rho0] == 0.0)

@@ -15,10 +15,27 @@ from numba import njit
 
 
 @njit(cache=True, inline="always")
+def int_power(x, e):
+    """x^e for an integer e >= 0 by repeated squaring (a few multiplications instead of
+    libm's pow, ~30 cycles; the same value to round-off)."""
+    r = 1.0
+    while e > 0:
+        if e & 1:
+            r *= x
+        x *= x
+        e >>= 1
+    return r
+
+
+@njit(cache=True, inline="always")
 def pressure(rho, rho0, c2, gamma):
-    """P [Pa] from density rho [kg/m^3]; rho0 [kg/m^3], c2 = c_s^2 [m^2/s^2], gamma [-]."""
+    """P [Pa] from density rho [kg/m^3]; rho0 [kg/m^3], c2 = c_s^2 [m^2/s^2], gamma [-].
+
+    An integer gamma up to 16 (Tait's 7, the paper's 1) takes no pow()."""
     if gamma == 1.0:
         p = c2 * (rho - rho0)
+    elif gamma == math.floor(gamma) and 1.0 < gamma <= 16.0:
+        p = rho0 * c2 / gamma * (int_power(rho / rho0, int(gamma)) - 1.0)
     else:
         p = rho0 * c2 / gamma * ((rho / rho0) ** gamma - 1.0)
     return p if p > 0.0 else 0.0
