@@ -118,3 +118,32 @@ def test_kernel_from_q_squared_matches_kernel_of_q(kind, dim):
         want = K.kernel_f.py_func(k, dim, q)
         got = K.kernel_f_q2.py_func(k, dim, q * q)
         assert got == pytest.approx(want, rel=1e-12, abs=1e-15)
+
+
+@pytest.mark.parametrize("kind", list(K.KERNELS))
+@pytest.mark.parametrize("dim", [1, 2, 3])
+def test_derivative_over_q_times_q_is_the_derivative(kind, dim):
+    """kernel_df_over_q(q) q = kernel_df(q) (round-off), inside and beyond the support,
+    for both derivatives of the composite kernel."""
+    kk = K.KERNELS[kind]
+    R = K.SUPPORT[kk]
+    derivs = ("analytic", "composite") if kind == "composite" else ("analytic",)
+    for deriv in derivs:
+        dv = K.DERIVATIVES[deriv]
+        for q in np.concatenate([np.linspace(1e-3, 1.2 * R, 41), [0.5 * R, R, R * (1 + 1e-12)]]):
+            got = K.kernel_df_over_q.py_func(kk, dv, dim, q, 1 / 1.3) * q
+            ref = K.kernel_df.py_func(kk, dv, dim, q, 1 / 1.3)
+            assert got == pytest.approx(ref, rel=1e-13, abs=1e-15)
+
+
+@pytest.mark.parametrize("kind", [k for k, v in K.KERNELS.items() if K.SUPPORT[v] > 1.0])
+@pytest.mark.parametrize("dim", [1, 2, 3])
+def test_wide_kernels_have_zero_gradient_at_the_origin(kind, dim):
+    """The engine's wide-kernel path (stepper.pair_kernels) gives a coincident pair
+    grad W = (dW/dr)/r x_ij = 0 with no direction: that needs f'(0) = 0 and a finite
+    f'(q)/q at q = 0."""
+    kk = K.KERNELS[kind]
+    assert K.kernel_df.py_func(kk, 0, dim, 0.0, 1.0) == 0.0
+    assert math.isfinite(K.kernel_df_over_q.py_func(kk, 0, dim, 0.0, 1.0))
+    assert K.kernel_df_over_q.py_func(kk, 0, dim, 0.0, 1.0) == pytest.approx(
+        K.kernel_df_over_q.py_func(kk, 0, dim, 1e-6, 1.0), rel=1e-5)

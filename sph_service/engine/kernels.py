@@ -87,9 +87,7 @@ def kernel_f(kind, dim, q):
             return sg * 0.25 * t * t * t
         return 0.0
     if kind == WENDLAND_C2:
-        if q >= 2.0:
-            return 0.0
-        t = 1.0 - 0.5 * q
+        t = max(1.0 - 0.5 * q, 0.0)  # 0 beyond the support, without a branch
         if dim == 1:
             return 5.0 / 8.0 * t * t * t * (1.5 * q + 1.0)
         sg = 7.0 / (4.0 * math.pi) if dim == 2 else 21.0 / (16.0 * math.pi)
@@ -178,6 +176,31 @@ def kernel_df(kind, deriv, dim, q, d_over_h):
     sg = 2.0 if dim == 1 else (10.0 / math.pi if dim == 2 else 15.0 / math.pi)
     t = 1.0 - q
     return -3.0 * sg * t * t
+
+
+@njit(cache=True)
+def kernel_df_over_q(kind, deriv, dim, q, d_over_h):
+    """sigma_D f'(q) / q for q > 0: (dW/dr) / r = kernel_df_over_q / h^(D+2), the factor
+    that turns the pair vector x_ij into grad_i W_ij. Zero outside the support.
+
+    A polynomial (no division) where f'(q) has a factor q: Wendland C2, the cubic
+    spline's inner piece, Lucy; otherwise ``kernel_df(q) / q``.
+    """
+    if kind == WENDLAND_C2:
+        t = max(1.0 - 0.5 * q, 0.0)  # 0 beyond the support, without a branch
+        if dim == 1:
+            return 5.0 / 8.0 * (-3.0 * t * t)
+        sg = 7.0 / (4.0 * math.pi) if dim == 2 else 21.0 / (16.0 * math.pi)
+        return sg * (-5.0 * t * t * t)
+    if kind == CUBIC_SPLINE and q < 1.0:
+        return spline_sigma(dim) * (-3.0 + 2.25 * q)
+    if kind == LUCY:
+        if q >= 1.0:
+            return 0.0
+        sg = 5.0 / 4.0 if dim == 1 else (5.0 / math.pi if dim == 2 else 105.0 / (16.0 * math.pi))
+        t = 1.0 - q
+        return sg * (-12.0 * t * t)
+    return kernel_df(kind, deriv, dim, q, d_over_h) / q
 
 
 # ---------------------------------------------------------------------------

@@ -1,8 +1,12 @@
-"""Cell-linked lists: O(N) neighbour search with cells of the support size H.
+"""Cell-linked lists: O(N) neighbour search with cells of side H / reach.
 
-The grid covers the domain box padded by one empty cell on every side, so the 3^D
-neighbour cells of any particle inside the box exist and no bound check is needed in
-the interaction loops. Particles are binned by a stable counting sort: ``order`` lists
+A particle's candidates are the particles of the (2 reach + 1)^D cells around its own
+(reach = 1: cells of the support size H and a 3^D stencil; reach = 2: cells of H/2
+and a 5^D stencil, which in 2D covers 6.25 H^2 instead of 9 H^2 -- fewer candidates
+for wide kernels, more cell ranges per particle). The grid covers the domain box
+padded by ``PAD`` = 2 empty cells on every side, so the stencil cells of any particle
+inside the box exist for either reach and no bound check is needed in the
+interaction loops. Particles are binned by a stable counting sort: ``order`` lists
 particle indices cell by cell and ``cell_start[c] : cell_start[c + 1]`` is cell c's
 slice of it. The engine also permutes the particles themselves into cell order every
 few steps, so that neighbours are close in memory (unsorted memory order is several
@@ -18,25 +22,35 @@ import numpy as np
 from numba import njit
 
 
-class Grid:
-    """A uniform grid of cubic cells of side ``cell`` [m] over ``[lo, hi]`` (padded)."""
+#: empty cells around the box on every side: room for a stencil of reach <= PAD
+PAD = 2
 
-    def __init__(self, lo, hi, cell):
+
+class Grid:
+    """A uniform grid of cubic cells of side ``cell`` [m] over ``[lo, hi]`` (padded),
+    with the stencil of ``reach`` cells on each side (``offsets``, sorted: rows of
+    2 reach + 1 consecutive cells along axis 0). For a search radius H the cell is
+    H / reach."""
+
+    def __init__(self, lo, hi, cell, reach=1):
+        if not 1 <= reach <= PAD:
+            raise ValueError(f"reach must be 1..{PAD}, got {reach}")
         lo = np.asarray(lo, dtype=np.float64)
         hi = np.asarray(hi, dtype=np.float64)
         self.dim = lo.size
         self.cell = float(cell)
-        # one padding cell below lo: cell coordinate = floor((x - origin) / cell)
-        self.origin = lo - self.cell
+        self.reach = int(reach)
+        # PAD padding cells below lo: cell coordinate = floor((x - origin) / cell)
+        self.origin = lo - PAD * self.cell
         # floor + 1 so that a particle exactly on ``hi`` is still in an inner cell
         n_inner = np.floor((hi - lo) / self.cell).astype(np.int64) + 1
-        self.shape = n_inner + 2  # padding on both sides
+        self.shape = n_inner + 2 * PAD  # padding on both sides
         self.strides = np.ones(self.dim, dtype=np.int64)
         for a in range(1, self.dim):
             self.strides[a] = self.strides[a - 1] * self.shape[a - 1]
         self.n_cells = int(np.prod(self.shape))
         offs = []
-        for combo in itertools.product((-1, 0, 1), repeat=self.dim):
+        for combo in itertools.product(range(-self.reach, self.reach + 1), repeat=self.dim):
             offs.append(int(np.dot(combo, self.strides)))
         self.offsets = np.array(sorted(offs), dtype=np.int64)
 
@@ -49,17 +63,18 @@ class Grid:
 def cell_index(xi, origin, inv_cell, shape, strides):
     """Linear cell index of one position.
 
-    Clamped to the inner cells, so that the 3^D neighbour cells always exist: a
-    position outside the box (which the engine reports as a divergence before it
-    bins) can never make the interaction loops read out of bounds.
+    Clamped to the inner cells (PAD from each side), so that the stencil cells
+    always exist: a position outside the box (which the engine reports as a
+    divergence before it bins) can never make the interaction loops read out of
+    bounds.
     """
     c = 0
     for a in range(xi.shape[0]):
         ca = int(math.floor((xi[a] - origin[a]) * inv_cell))
-        if ca < 1:
-            ca = 1
-        elif ca > shape[a] - 2:
-            ca = shape[a] - 2
+        if ca < PAD:
+            ca = PAD
+        elif ca > shape[a] - 1 - PAD:
+            ca = shape[a] - 1 - PAD
         c += ca * strides[a]
     return c
 
@@ -117,7 +132,8 @@ def sort_into_cells(cell_of, n, cell_start, order):
 
 @njit(cache=True)
 def neighbour_pairs(x, n, radius, origin, inv_cell, shape, strides, offsets, cell_start, order, cell_of):
-    """All pairs (i, j), i != j, with |x_i - x_j|^2 <= radius^2 (1 + 1e-9), via the cell list.
+    """All pairs (i, j), i != j, with |x_i - x_j|^2 <= radius^2 (1 + 1e-9), via the cell
+    list (the stencil ``offsets`` must cover ``radius``: cells of side radius / reach).
 
     Used by tests and diagnostics; the engine's interaction loops walk the cells inline.
     Returns an (M, 2) array sorted by (i, j).
@@ -162,10 +178,11 @@ def pairs_brute_force(x, radius):
     return np.stack([i, j], axis=1).astype(np.int64)
 
 
-def pairs_cell_list(x, radius, lo, hi):
-    """Convenience wrapper: bin ``x`` on a grid of cell size ``radius`` and list pairs."""
+def pairs_cell_list(x, radius, lo, hi, reach=1):
+    """Convenience wrapper: bin ``x`` on a grid of cell size ``radius / reach`` and list
+    the pairs within ``radius`` through the (2 reach + 1)^D stencil."""
     x = np.ascontiguousarray(x, dtype=np.float64)
-    grid = Grid(lo, hi, radius)
+    grid = Grid(lo, hi, radius / reach, reach)
     origin, inv, shape, strides, offsets = grid.arrays()
     n = x.shape[0]
     cell_of = np.empty(n, dtype=np.int64)

@@ -26,14 +26,14 @@ STATE_VERSION = 1
 SERIAL_BELOW = 4000
 
 
-def neighbour_capacity(dim: int, support: float, d: float) -> int:
+def neighbour_capacity(dim: int, support: float, d: float, reach: int = 1) -> int:
     """Initial slots per grain of the neighbour list (stepper.py, density pass): room
     for 1.75 times the mean number of candidates, the grains of a dense packing of
-    spacing ``d`` [m] in the 3^D cells of side H = ``support`` [m] around a grain, in
-    multiples of 4: 20 for the composite kernel in 2D (10.4 candidates, 6-8 of them
-    neighbours). A more crowded scene grows the list."""
+    spacing ``d`` [m] in the (2 reach + 1)^D cells of side H / reach (H = ``support``
+    [m]) around a grain, in multiples of 4: 20 for the composite kernel in 2D (3^D
+    cells, 10.4 candidates, 6-8 of them neighbours). A more crowded scene grows the list."""
     density = {1: 1.0, 2: 2.0 / np.sqrt(3.0), 3: np.sqrt(2.0)}[dim]  # grains per d^D
-    count = 1.75 * density * (3.0 * support / d) ** dim
+    count = 1.75 * density * ((2 * reach + 1) / reach * support / d) ** dim
     return int(4 * np.ceil(count / 4.0))
 
 
@@ -108,7 +108,8 @@ class Simulation:
         self.dom_lo = np.asarray(dom_lo, dtype=np.float64)
         self.dom_hi = np.asarray(dom_hi, dtype=np.float64)
         H = float(params[st.P_SUPPORT])
-        self.grid = Grid(self.dom_lo - H, self.dom_hi + H, H)
+        reach = st.cell_reach(spec)
+        self.grid = Grid(self.dom_lo - H, self.dom_hi + H, H / reach, reach)
         self.cell_of = np.zeros(n, dtype=np.int64)
         self.cell_start = np.zeros(self.grid.n_cells + 1, dtype=np.int64)
         self.order = np.zeros(n, dtype=np.int64)
@@ -132,7 +133,7 @@ class Simulation:
         self._flag = np.zeros(n, dtype=np.int64)  # per-grain divergence codes
         # per-step neighbour list (stepper.py, density pass); grown when a grain overflows it
         n_list = n if spec.pressure else 0
-        self._nbr = np.zeros((n_list, neighbour_capacity(dim, H, float(params[st.P_D]))), dtype=np.int32)
+        self._nbr = np.zeros((n_list, neighbour_capacity(dim, H, float(params[st.P_D]), reach)), dtype=np.int32)
         self._nbr_n = np.zeros(n_list, dtype=np.int32)
         # wide kernels: each listed pair's (dW/dr)/r, from the density pass to the force pass
         self._nbr_f = np.zeros(self._nbr.shape if st.stores_pair_gradients(spec) else (0, 0), dtype=np.float64)

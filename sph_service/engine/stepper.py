@@ -55,8 +55,8 @@ from numba import njit, prange
 
 from .continuity import CONTINUITY, continuity_density, continuity_memory
 from .eos import density_from_pressure, pressure
-from .kernels import SUPPORT, SUPPORT_TOL, kernel_df, kernel_f, kernel_f_q2
-from .neighbours import build_cell_list, cell_index, dist2, sort_into_cells
+from .kernels import SUPPORT, SUPPORT_TOL, kernel_df, kernel_df_over_q, kernel_f, kernel_f_q2
+from .neighbours import PAD, build_cell_list, cell_index, dist2, sort_into_cells
 
 # --- params[] layout (all SI units) -------------------------------------------------
 P_H = 0  # smoothing length h [m]
@@ -134,6 +134,14 @@ class StepperSpec:
     density: int = 0  # continuity.SUMMATION (10) or continuity.CONTINUITY
 
 
+def cell_reach(spec: StepperSpec) -> int:
+    """Cells of side H / reach and a (2 reach + 1)^D stencil (neighbours.Grid): 2 for
+    wide kernels (support beyond h: in 2D about 42 candidates per grain instead of
+    60 for ~20 neighbours), 1 for the compact ones (R = 1: ~10 candidates for 6-8
+    neighbours, where 5^D cells would double the ranges walked for little gain)."""
+    return 2 if SUPPORT[spec.kernel] > 1.0 else 1
+
+
 def stores_pair_gradients(spec: StepperSpec) -> bool:
     """Whether the stepper keeps each listed pair's (dW/dr)/r for the force pass
     (``nbr_f``, the shape of the neighbour list): wide kernels (support beyond h)
@@ -169,9 +177,10 @@ def make_stepper(spec: StepperSpec, parallel: bool = True):
     VEL = spec.dissipation or spec.friction  # the force pass reads velocities
     REORDER = spec.reorder_interval
     CONT = spec.pressure and spec.density == CONTINUITY
-    # the middle one of the 3^(D-1) rows of 3 cells (Grid.offsets is sorted): the
-    # grain's own row
-    O_MID = (3 ** (DIM - 1) // 2) * 3
+    # the stencil: (2 reach + 1)^(D-1) rows of ROW = 2 reach + 1 consecutive cells
+    # (Grid.offsets is sorted); the middle row holds the grain's own cell
+    ROW = 2 * cell_reach(spec) + 1
+    O_MID = (ROW ** (DIM - 1) // 2) * ROW
     # Wide kernels (support 2h: ~60 candidates per grain in 2D, ~20 inside) evaluate the
     # kernel for the pairs inside the support only, and keep each pair's (dW/dr)/r for
     # the force pass, which then needs no square root and no kernel evaluation. The
@@ -425,12 +434,13 @@ def make_stepper(spec: StepperSpec, parallel: bool = True):
             # ~10 candidates of 9 cells (composite kernel, R = 1) with unpredictable
             # branches. The list is built even with frozen densities (forces need it).
             #
-            # Cells are walked a row (3 cells along axis 0) at a time: one contiguous
-            # range of the cell-ordered grains, then of the boundary particles.
+            # Cells are walked a row (ROW = 3 cells of side H, or 5 of H/2 for wide
+            # kernels, along axis 0) at a time: one contiguous range of the
+            # cell-ordered grains, then of the boundary particles.
             #
             # Capacity (jax-md style): nbr has a fixed number of slots per grain, which
             # must hold all its *candidates* (the grains and boundary particles of its
-            # 3^D cells, itself excepted), so that the append needs no bound check.
+            # stencil's cells, itself excepted), so that the append needs no bound check.
             # When some grain has more, the pass runs again with a bigger list (it only
             # reads positions, so it can be repeated), and status[4] tells the caller
             # to keep the bigger size for its next call.
@@ -447,11 +457,11 @@ def make_stepper(spec: StepperSpec, parallel: bool = True):
                         # the prange index is unsigned; s_self is the signed position
                         s_self = np.int64(si)
                         n_cand = -1
-                        for o in range(0, n_off, 3):
+                        for o in range(0, n_off, ROW):
                             cc = ci + offsets[o]
-                            n_cand += cell_start[cc + 3] - cell_start[cc]
+                            n_cand += cell_start[cc + ROW] - cell_start[cc]
                             if BOUNDARY:
-                                n_cand += bcell_start[cc + 3] - bcell_start[cc]
+                                n_cand += bcell_start[cc + ROW] - bcell_start[cc]
                         most = max(most, n_cand)
                         if n_cand > cap:
                             continue  # the pass is run again with room for it
@@ -465,29 +475,29 @@ def make_stepper(spec: StepperSpec, parallel: bool = True):
                             # wide kernel: list the pairs inside the support with their
                             # r^2 (branch-free), then evaluate W and (dW/dr)/r on those
                             frow = nbr_f[i]
-                            for o in range(0, n_off, 3):
+                            for o in range(0, n_off, ROW):
                                 cc = ci + offsets[o]
                                 lo = cell_start[cc]
-                                hi = cell_start[cc + 3]
+                                hi = cell_start[cc + ROW]
                                 if o == O_MID:
                                     cnt = list_grains(DIM, xi0, xi1, xi2, xs, lo, s_self, H2, row, frow, cnt)
                                     lo = s_self + 1
                                 cnt = list_grains(DIM, xi0, xi1, xi2, xs, lo, hi, H2, row, frow, cnt)
                             if BOUNDARY:
-                                for o in range(0, n_off, 3):
+                                for o in range(0, n_off, ROW):
                                     cc = ci + offsets[o]
                                     cnt = list_boundary(
-                                        DIM, xi0, xi1, xi2, bx, border, bcell_start[cc], bcell_start[cc + 3], H2,
+                                        DIM, xi0, xi1, xi2, bx, border, bcell_start[cc], bcell_start[cc + ROW], H2,
                                         row, frow, cnt,
                                     )  # fmt: skip
-                            s_w = pair_kernels(KERNEL, DERIV, DIM, frow, cnt, inv_h, d_over_h, inv_hd1, tiny2, s_w)
+                            s_w = pair_kernels(KERNEL, DERIV, DIM, frow, cnt, inv_h, d_over_h, inv_hd1 * inv_h, s_w)
                         else:
-                            # grains: each row of 3 cells is one contiguous range; the
+                            # grains: each row of cells is one contiguous range; the
                             # middle row holds the grain itself, which is skipped
-                            for o in range(0, n_off, 3):
+                            for o in range(0, n_off, ROW):
                                 cc = ci + offsets[o]
                                 lo = cell_start[cc]
-                                hi = cell_start[cc + 3]
+                                hi = cell_start[cc + ROW]
                                 if o == O_MID:
                                     s_w, cnt = sum_w_grains(
                                         KERNEL, DIM, xi0, xi1, xi2, xs, lo, s_self, H2, inv_h2, row, cnt, s_w
@@ -499,11 +509,11 @@ def make_stepper(spec: StepperSpec, parallel: bool = True):
                             # boundary particles (ghosts, bottom row): rows of their own
                             # cell list, empty away from the walls and the bottom
                             if BOUNDARY:
-                                for o in range(0, n_off, 3):
+                                for o in range(0, n_off, ROW):
                                     cc = ci + offsets[o]
                                     s_w, cnt = sum_w_boundary(
                                         KERNEL, DIM, xi0, xi1, xi2, bx, border, bcell_start[cc],
-                                        bcell_start[cc + 3], H2, inv_h2, row, cnt, s_w,
+                                        bcell_start[cc + ROW], H2, inv_h2, row, cnt, s_w,
                                     )  # fmt: skip
                         nbr_n[i] = cnt
                         if summed:
@@ -619,13 +629,8 @@ def make_stepper(spec: StepperSpec, parallel: bool = True):
                             den = 0.5 * (rhoi + rhoj) * (r2 + eps_h2)
                         if PAIR_F:
                             # (dW/dr)/r from the density pass: grad_i W_ij = that x x_ij,
-                            # so e stays x_ij (not normalised) and g_ carries the 1/r
-                            if r2 <= tiny2:
-                                # coincident pair: the density pass stored dW/dr itself
-                                e0, e1, e2 = coincident_direction(
-                                    VERT, s, ids[i], ids, order, bsrc, bwall, walls, dom_lo, dom_hi
-                                )
-                                vdx = 0.0
+                            # so e stays x_ij (not normalised) and g_ carries the 1/r; a
+                            # coincident pair has grad W = 0 (pair_kernels)
                             if DISS:
                                 inv_den = 1.0 / den
                             g_ = -m * nbr_f[i, k]
@@ -863,7 +868,7 @@ def extrapolate_bottom_pressure(x, p, order, s_lo, s_hi, b_origin, b_count, d, y
 def vertical_cell(y, origin, inv_cell, shape, vert):
     """Cell coordinate along the vertical axis of height ``y``, clamped as in cell_index."""
     c = int(math.floor((y - origin[vert]) * inv_cell))
-    return min(max(c, 1), shape[vert] - 2)
+    return min(max(c, PAD), shape[vert] - 1 - PAD)
 
 
 @njit(cache=True)
@@ -922,22 +927,21 @@ def list_boundary(dim, xi0, xi1, xi2, bx, border, lo, hi, H2, row, frow, cnt):
 
 
 @njit(cache=True, inline="always")
-def pair_kernels(kind, deriv, dim, frow, cnt, inv_h, d_over_h, inv_hd1, tiny2, s_w):
+def pair_kernels(kind, deriv, dim, frow, cnt, inv_h, d_over_h, inv_hd2, s_w):
     """Over one grain's listed pairs, frow[:cnt] = r^2 on entry: s_w + sum sigma_D f(q)
     (the density sum (10) without 1/h^D), and frow[k] is overwritten with the pair's
-    (dW/dr) / r [1/m^(D+2)] -- or dW/dr itself for a coincident pair (r^2 <= tiny2),
-    whose direction the force pass chooses. Returns s_w."""
+    (dW/dr) / r = sigma_D f'(q) / q / h^(D+2) [1/m^(D+2)] (``inv_hd2`` = 1/h^(D+2)).
+    Returns s_w.
+
+    Branch-free, coincident pairs included: the wide kernels (Wendland C2, the cubic
+    spline) have f'(0) = 0 and a finite f'(q)/q at q = 0, so grad W = (dW/dr)/r x_ij
+    is 0 at r = 0 and a coincident pair needs no direction (test_kernels checks this
+    for every kernel of support beyond h).
+    """
     for k in range(cnt):
-        r2 = frow[k]
-        if r2 <= tiny2:
-            q = 0.0
-            inv_r = 1.0
-        else:
-            r = math.sqrt(r2)
-            q = r * inv_h
-            inv_r = 1.0 / r
+        q = math.sqrt(frow[k]) * inv_h
         s_w += kernel_f(kind, dim, q)
-        frow[k] = kernel_df(kind, deriv, dim, q, d_over_h) * inv_hd1 * inv_r
+        frow[k] = kernel_df_over_q(kind, deriv, dim, q, d_over_h) * inv_hd2
     return s_w
 
 
