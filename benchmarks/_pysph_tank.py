@@ -16,6 +16,7 @@ import tempfile
 import time
 
 import numpy as np
+import pysph
 from pysph.base.kernels import WendlandQuintic
 from pysph.base.utils import get_particle_array_wcsph
 from pysph.sph.scheme import WCSPHScheme
@@ -77,7 +78,7 @@ def main():
     print(json.dumps({
         "code": "pysph", "n_fluid": int(n_f), "n_solid": int(n_s), "steps_timed": int(steps), "wall_s": float(wall),
         "particle_steps_per_s": n_f * steps / wall, "all_particle_steps_per_s": (n_f + n_s) * steps / wall,
-        "y": y.tolist(), "p": p.tolist(), "steps_total": len(t),
+        "y": y.tolist(), "p": p.tolist(), "steps_total": len(t), "pysph_version": pysph.__version__,
     }))
 
 

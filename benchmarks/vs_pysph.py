@@ -22,7 +22,8 @@ Not part of CI. The problem, the same for both codes:
 Measured: particle-steps per second of the fluid particles (boundary particles are
 extra work in both codes: ghosts here, solid particles there; PySPH's all-particle
 rate is reported too), timed over the stepping only (PySPH's code generation and
-compilation, and numba's, are excluded), with 1 and 2 threads; and the accuracy of the
+compilation, and numba's, are excluded), with 1 and 2 threads (the JSON records the
+command, the machine and the load average at the start and the end); and the accuracy of the
 final pressure against rho0 g (y_s - y) with y_s half a spacing above the top
 particles: rms over all particles of the error in units of rho0 g H, and the rms
 relative error of the particles deeper than H/2.
@@ -110,6 +111,22 @@ def pysph_run(prm, threads, python):
     return res
 
 
+def machine() -> dict:
+    """What the figures were measured on: CPU model, cores, kernel, Python and numba."""
+    import platform
+
+    import numba
+
+    model = platform.processor()
+    try:
+        with open("/proc/cpuinfo") as f:
+            model = next((ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name")), model)
+    except OSError:
+        pass
+    return {"cpu": model, "cpus": os.cpu_count(), "system": platform.platform(), "python": platform.python_version(),
+            "numba": numba.__version__}  # fmt: skip
+
+
 def install(venv):
     """A separate environment with PySPH (it builds Cython extensions: minutes)."""
     subprocess.run([sys.executable, "-m", "venv", venv], check=True)
@@ -137,6 +154,7 @@ def main(argv=None) -> int:
     if not os.path.exists(python):
         print(f"error: no PySPH environment at {args.venv}; run with --install first", file=sys.stderr)
         return 2
+    load_start = os.getloadavg()
     dx = args.width / args.nx
     prm = {"dx": dx, "nx": args.nx, "ny": args.ny, "tf": args.tf, "c0": 10.0 * math.sqrt(G * args.ny * dx)}
     runs = []
@@ -150,8 +168,9 @@ def main(argv=None) -> int:
         if r["code"] != "pysph":
             peer = next(q for q in runs if q["code"] == "pysph" and q["threads"] == r["threads"])
             ratios[f"{r['code']}, {r['threads']} thread(s)"] = r["particle_steps_per_s"] / peer["particle_steps_per_s"]
-    doc = {"problem": prm, "load_average": os.getloadavg(), "cpus": os.cpu_count(), "runs": runs,
-           "ratio_fluid_particle_steps_per_s_vs_pysph": ratios}  # fmt: skip
+    doc = {"command": "python benchmarks/vs_pysph.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+           "machine": machine(), "problem": prm, "load_average_start": load_start, "load_average": os.getloadavg(),
+           "cpus": os.cpu_count(), "runs": runs, "ratio_fluid_particle_steps_per_s_vs_pysph": ratios}  # fmt: skip
     text = json.dumps(doc, indent=1)
     print(text)
     if args.out:
