@@ -30,6 +30,10 @@ def randomise(sim, seed=0, speed=0.3):
                                 geometry__channel_length=0.2)),
         ("paper_collapse", dict(geometry__layers=4, geometry__per_layer=5, geometry__jitter=0.15,
                                 geometry__channel_length=0.2, kernel__derivative="analytic")),
+        # one jostled layer on the bottom row: the fit through grains at nearly one
+        # height, whose slope is scaled down (stepper.BOTTOM_FIT_SPREAD)
+        ("paper_collapse", dict(geometry__layers=1, geometry__per_layer=5, geometry__jitter=0.15,
+                                geometry__channel_length=0.2)),
         ("column_1d", dict(geometry__layers=8, geometry__jitter=0.2)),
         ("collapse_3d", dict(geometry__layers=3, geometry__per_layer=3, geometry__jitter=0.15)),
     ],
@@ -214,6 +218,42 @@ def test_parallel_stepper_equals_its_serial_twin():
     for k in ("x", "v", "rho", "p", "ids", "walls"):
         np.testing.assert_array_equal(getattr(serial, k), getattr(par, k))
     np.testing.assert_allclose(serial.acc, par.acc, rtol=1e-12, atol=1e-15)
+
+
+def jostled_layer(scene, per_layer):
+    """One layer of grains on the bottom row, gate closed, no relaxation, kicked at
+    random (0.05 m/s rms), analytic derivative, the paper's mu = 0.01."""
+    sim = sim_of(scene, geometry__layers=1, geometry__per_layer=per_layer, kernel__derivative="analytic",
+                 gate__open_time=100.0, relaxation__until=0.0)
+    sim.v[:] = np.random.default_rng(1).normal(0.0, 0.05, sim.v.shape)
+    sim.refresh_forces()
+    return sim
+
+
+@pytest.mark.parametrize("per_layer", [3, 5])
+def test_jostled_single_layer_on_the_floor_gains_little_energy(per_layer):
+    """The bottom row's extrapolated pressure is not derived from a potential, so it can
+    feed energy in (MODEL.md); a fit through grains at nearly one height used to do so
+    without bound: kinetic energy x50-80 in 3 s, 0.4-1.1 J created. With the slope scaled
+    down there (stepper.BOTTOM_FIT_SPREAD) it stays within 1.6 x its initial value
+    (measured over 6 s; 0.03 J created): bound 3 x over 3 s."""
+    sim = jostled_layer("paper_collapse", per_layer)
+    ke0, ke_max = sim.energy()["kinetic"], 0.0
+    for t in np.arange(0.25, 3.01, 0.25):
+        sim.advance_to(t)
+        ke_max = max(ke_max, sim.energy()["kinetic"])
+    assert ke_max < 3.0 * ke0
+
+
+def test_jostled_single_layer_with_friction_comes_to_rest():
+    """The same layer with friction (mu_f = 0.2 between grains and on the floor): its
+    kinetic energy decays to 1e-6 of the initial within 1.5 s (measured: < 1e-20).
+    Before the fix above it stayed at ~1e-3 J for ever: the frictional collapses of the
+    aspect-ratio series (docs/collapse.md) could not come to rest."""
+    sim = jostled_layer("paper_collapse_friction", 3)
+    ke0 = sim.energy()["kinetic"]
+    sim.advance_to(1.5)
+    assert sim.energy()["kinetic"] < 1e-6 * ke0
 
 
 def test_neighbour_list_overflow_grows_and_changes_nothing():

@@ -106,7 +106,8 @@ def ghosts_reference(x, v, walls, H):
 
 def bottom_pressure_reference(x, p, bottom, d, window):
     """Least-squares line p(y) through the grains within 0.75 d horizontally and
-    0 < y - y_b <= window above each bottom particle, evaluated at y_b (cut at 0)."""
+    0 < y - y_b <= window above each bottom particle, evaluated at y_b (cut at 0); its
+    slope scaled down when the heights spread less than BOTTOM_FIT_SPREAD d."""
     dim = x.shape[1]
     out = np.zeros(bottom.shape[0])
     for b in range(bottom.shape[0]):
@@ -122,10 +123,10 @@ def bottom_pressure_reference(x, p, bottom, d, window):
         ys = x[sel, dim - 1] - bottom[b, dim - 1]
         ps = p[sel]
         n = len(sel)
-        den = n * (ys**2).sum() - ys.sum() ** 2
-        if n >= 2 and den > 1e-6 * d * d * n * n:
-            slope = (n * (ys * ps).sum() - ys.sum() * ps.sum()) / den
-            val = (ps.sum() - slope * ys.sum()) / n
+        if n >= 2 and ys.var() > 1e-12 * d * d:
+            slope = np.cov(ys, ps, bias=True)[0, 1] / ys.var()
+            slope *= min(1.0, ys.var() / (st.BOTTOM_FIT_SPREAD * d) ** 2)  # well-conditioned (stepper.py)
+            val = ps.mean() - slope * ys.mean()
         else:
             val = ps.mean()
         out[b] = max(val, 0.0)

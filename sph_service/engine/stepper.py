@@ -744,6 +744,11 @@ def make_stepper(spec: StepperSpec, parallel: bool = True):
     return njit(cache=True, fastmath=False, nogil=True)(serial)
 
 
+#: spread of the grains' heights [d] (standard deviation) from which the bottom
+#: particles' pressure fit uses its slope in full (extrapolate_bottom_pressure)
+BOTTOM_FIT_SPREAD = 0.25
+
+
 @njit(cache=True)
 def extrapolate_bottom_pressure(x, p, order, s_lo, s_hi, b_origin, b_count, d, y_b, window, bin_acc, bp, n_fixed):
     """Pressure of the fixed bottom particles: a linear fit p(y) over the grains above.
@@ -752,6 +757,13 @@ def extrapolate_bottom_pressure(x, p, order, s_lo, s_hi, b_origin, b_count, d, y
     and 0 < y - y_b <= ``window`` above it (about two hexagonal layers) give a least
     squares line p = a + b (y - y_b); the bottom particle takes a (the line at its own
     height), cut at 0. With grains at one height only it takes their mean; with none, 0.
+    The slope is used in full only when the grains' heights spread over at least
+    BOTTOM_FIT_SPREAD d (standard deviation); below, it is scaled by var(y) /
+    (BOTTOM_FIT_SPREAD d)^2, so that the line goes continuously over to the mean. A
+    fit through grains at nearly one height (a single layer, jostled) is ill-conditioned
+    -- its slope cov(y, p) / var(y) extrapolated over ~d amplifies any pressure
+    difference without bound -- and fed energy into grains on the floor for ever
+    (docs/collapse.md). Lattice columns (spread 0.41 d) are unaffected.
     Bottom particles lie on a regular lattice of spacing d starting at ``b_origin``.
     The grains looked at are order[s_lo:s_hi] (a range of the cell list that holds
     every grain of the window).
@@ -798,9 +810,12 @@ def extrapolate_bottom_pressure(x, p, order, s_lo, s_hi, b_origin, b_count, d, y
         syy = bin_acc[b, 2]
         sp = bin_acc[b, 3]
         syp = bin_acc[b, 4]
-        den = nn * syy - sy * sy
-        if nn >= 2.0 and den > 1e-6 * d * d * nn * nn:
+        den = nn * syy - sy * sy  # nn^2 var(y)
+        if nn >= 2.0 and den > 1e-12 * d * d * nn * nn:
             slope = (nn * syp - sy * sp) / den
+            full = BOTTOM_FIT_SPREAD * BOTTOM_FIT_SPREAD * d * d * nn * nn
+            if den < full:
+                slope *= den / full
             val = (sp - slope * sy) / nn
         else:
             val = sp / nn
