@@ -36,7 +36,7 @@ from sph_service.scene import load_scene  # noqa: E402
 
 OUT = os.path.join(ROOT, "docs", "img")
 RATIOS = (("05", 0.5), ("1", 1.0), ("2", 2.0), ("4", 4.0))
-MUS = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.7, 1.0)
+MUS = (0.0, 0.1, 0.15, 0.2, 0.3, 0.4, 0.5, 0.7, 1.0)
 
 
 def repose_angle(x: np.ndarray, d: float) -> float:

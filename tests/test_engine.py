@@ -299,3 +299,18 @@ def test_gate_lifted_at_speed_lets_grains_out_underneath():
     assert sim.walls[g, st.W_YLOW] == pytest.approx(0.2 * 0.28, rel=1e-9)
     out = sim.x[:, 0] > sim.walls[g, st.W_POS]
     assert 0 < out.sum() < sim.n  # some grains passed underneath, not all
+
+
+def test_restitution_of_a_grain_dropped_on_the_bottom_row():
+    """Without dissipation the contact with the bottom row is conservative (analytic
+    derivative): the grain rebounds to its drop height, e = 1 (measured 1 + 3e-7; bound
+    1e-4, the time step's error). Dissipation mu removes energy at every bounce, more
+    the larger mu: e < 1 and decreasing (measured 0.994, 0.892, 0.612 for mu = 0.01,
+    0.2, 1, independent of the drop height within 0.3 %; benchmarks/restitution.py)."""
+    from sph_service.checks.restitution import restitution
+
+    e = {mu: restitution("paper_collapse", mu, overrides={"kernel.derivative": "analytic"})["e"]
+         for mu in (0.0, 0.01, 0.2, 1.0)}
+    assert all(len(v) == 3 for v in e.values())
+    assert max(abs(x - 1.0) for x in e[0.0]) < 1e-4
+    assert 1.0 > e[0.01][0] > e[0.2][0] > e[1.0][0] > 0.0

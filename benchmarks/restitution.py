@@ -1,0 +1,42 @@
+"""What the dissipation parameter mu means for one contact: the coefficient of
+restitution of a grain dropped on the bottom row (sph_service/checks/restitution.py).
+
+    python benchmarks/restitution.py [--mus 0,0.01,0.1,0.2,0.3,1,3] [--heights 0.008,0.032,0.128]
+
+Prints JSON: e of the first three bounces for every mu and drop height, with the
+analytic derivative (the paper's composite one creates energy, MODEL.md) and with the
+paper's. docs/collapse.md quotes it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from sph_service.checks.restitution import restitution  # noqa: E402
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--mus", default="0,0.01,0.1,0.2,0.3,1,3", help="dissipation mu values [-]")
+    p.add_argument("--heights", default="0.008,0.032,0.128", help="drop heights [m]")
+    p.add_argument("--derivatives", default="analytic,composite")
+    args = p.parse_args(argv)
+    rows = []
+    for deriv in args.derivatives.split(","):
+        for mu in map(float, args.mus.split(",")):
+            for h in map(float, args.heights.split(",")):
+                r = restitution("paper_collapse", mu, h, overrides={"kernel.derivative": deriv})
+                r["derivative"] = deriv
+                rows.append(r)
+                print(json.dumps(r), file=sys.stderr, flush=True)
+    print(json.dumps({"scene": "paper_collapse (one grain, d = 0.016 m, c_s = 60 m/s)", "rows": rows}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
