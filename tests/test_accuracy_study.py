@@ -50,3 +50,57 @@ def test_density_condition_scales():
     """m W(0) = rho0 on the hexagonal lattice: h^2 = sigma f(0) sqrt(3)/2 d^2."""
     assert math.isclose(A.density_condition_scale("cubic_spline"), math.sqrt(10 / (7 * math.pi) * math.sqrt(3) / 2))
     assert 1.0 < A.density_condition_scale("lucy") < 1.2
+
+
+def _scene_diff(a, b) -> dict:
+    da, db = a.model_dump(), b.model_dump()
+    return {k: (da[k], db[k]) for k in da if da[k] != db[k] and k not in ("name", "description")}
+
+
+def test_friction_rows_change_one_choice():
+    """Issue 8: each friction row is its frictionless counterpart plus the effect (and
+    nothing else); each 'friction accuracy' row is paper_friction with one change."""
+    by = {c.name: c for c in A.configurations()}
+    quick = {c.name for c in A.configurations(quick=True)}
+    assert {"friction_0.2", "paper_friction", "fric_reference"} <= quick
+    fric = [c for c in by.values() if c.group == "friction"]
+    assert {c.name for c in fric} >= {"friction_0.2", "paper_friction", "paper_friction_mu_f_0.5"}
+    for c in fric:
+        diff = _scene_diff(A.collapse_scene(c, A.TINY), A.collapse_scene(by[c.counterpart], A.TINY))
+        assert set(diff) == {"effects", "friction"}, c.name
+        assert set(diff["effects"][0]) - set(diff["effects"][1]) == {"friction"}
+        assert diff["friction"][0]["wall_coefficient"] == 0.2  # walls as paper_collapse_friction configures them
+    base = A.collapse_scene(by["paper_friction"], A.TINY)
+    assert base.friction.coefficient == 0.2 and base.dissipation.mu == 0.01
+    for c in by.values():
+        if c.group == "friction accuracy":
+            assert c.ref[0] == "fric_reference"
+            diff = _scene_diff(A.collapse_scene(c, A.TINY), base)
+            assert 1 <= len(diff) <= 2 and "friction" not in diff and "effects" not in diff, c.name
+
+
+def test_friction_rows_reference_counterpart_and_rest(tmp_path):
+    """A frictional sweep (structures the friction tests compile): paper_friction is
+    compared with fric_reference, gets its cost ratio against mu_0.01, and every
+    collapse reports how it met the rest criterion."""
+    names = ("mu_0.01", "paper_friction", "fric_reference")
+    cfgs = [c for c in A.configurations(quick=True) if c.name in names]
+    doc = A.run_study(cfgs, A.TINY, tmp_path, progress=None)
+    by = {r["name"]: r for r in doc["rows"]}
+    assert doc["friction_reference"] == "fric_reference" and doc["collapse_reference"] == ""
+    assert by["fric_reference"]["runout_error"] == 0.0 and by["fric_reference"]["height_error"] == 0.0
+    pf = by["paper_friction"]
+    assert pf["collapse_reference"] == "fric_reference" and math.isfinite(pf["height_error"])
+    assert "runout_error" not in by["mu_0.01"]  # neither reference nor baseline in this sweep
+    assert doc["friction"]["paper_friction"]["counterpart"] == "mu_0.01"
+    for key in ("cost_ratio", "cost_ratio_interleaved", "cost_ratio_collapse", "front_change", "height_change"):
+        assert math.isfinite(pf[key]), key
+    assert pf["cost_ratio"] > 0.0
+    for r in doc["rows"]:
+        assert r["status"] == "ok" and r["collapse_status"] == "done"
+        assert math.isclose(r["kinetic_end_deposit"] + r["kinetic_end_outside"], r["kinetic_end_collapse"],
+                            rel_tol=1e-9, abs_tol=1e-15)  # fmt: skip
+        assert 0 <= r["grains_moving_end"] <= r["n_particles"]
+    assert by["mu_0.01"]["work_friction_collapse"] == 0.0 and pf["work_friction_collapse"] < 0.0
+    table = (tmp_path / "accuracy_table.md").read_text()
+    assert "| without friction |" in table and "| paper_friction | mu_0.01 |" in table

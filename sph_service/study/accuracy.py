@@ -23,12 +23,25 @@ C_u = 0.2, float64 -- and is measured on the same work:
    **cost** is measured on this phase: the best of three timed engine calls over its
    first fifth, each from the same saved state (compilation excluded): wall and CPU
    (this thread) time per simulated second, and particle-steps per second.
-3. **Collapse** (column set-up only): ``paper_collapse_rest`` with the same change,
-   gate opened after settling; deposit front and final height, relative to the
-   configuration ``reference`` (the baseline with C_u = 0.1 and c_s = 600 m/s: the
+3. **Collapse** (column set-up only): ``paper_collapse_rest`` (friction rows:
+   ``paper_collapse_friction``) with the same change, gate opened after settling; the
+   front of the connected deposit (``metrics.deposit_front``) and the final height,
+   relative to the configuration ``reference`` (the baseline with C_u = 0.1 and c_s = 600 m/s: the
    same model with the time and compressibility errors made small). The runout error
    is that of the spreading L - L_i; the front is the edge of a grain, so it moves in
    steps of about a grain diameter (one d is 12 % of the paper column's spreading).
+
+**Friction** (issue 8, :func:`friction_configurations`): the effect ``friction``
+(regularised Coulomb, docs/friction.md) added to the baseline and to ``mu_0.01``
+(that is ``paper_collapse_friction``: ``paper_friction``), with the glass-bead mu_f = 0.2
+and other mu_f, walls at 0.2; each row names its frictionless ``counterpart``, and the
+study reports the cost ratio with / without (CPU time per particle-step, resting column
+and collapse) and what friction changes in the deposit. Accuracy choices (C_u, c_s,
+derivative, density) are then changed one at a time from ``paper_friction`` and compared
+with ``fric_reference`` (``paper_friction`` at C_u = 0.1, c_s = 600 m/s). For every
+collapse the study also records how the run met or missed the rest criterion (kinetic
+energy < ``rest.kinetic_threshold`` N m |g| d for ``rest.duration``): the kinetic energy
+at the end inside and outside the connected deposit, and the grains still moving.
 
 Two set-ups: ``column`` is the paper's (mirror side walls, one fixed bottom row, the
 gate); ``tank`` is a continuum tank of the same size (mirror side walls and a mirror
@@ -92,6 +105,11 @@ class Config:
     over: dict = field(default_factory=dict)  # scene overrides (dotted keys)
     setup: str = "column"  # "column" (the paper's) or "tank" (continuum tank)
     ppd: int = 1  # particles per grain diameter (tank only)
+    base: str = "paper_collapse_rest"  # the shipped scene the overrides apply to (column set-up)
+    #: collapse reference: the first of these names present (and done) in the sweep
+    ref: tuple = ("reference", "baseline")
+    #: the configuration this one equals without friction (friction rows: cost ratio, changes)
+    counterpart: str | None = None
 
 
 def density_condition_scale(kind: str, dim: int = 2) -> float:
@@ -151,9 +169,58 @@ def configurations(quick: bool = False) -> list[Config]:
         for ppd in ppds:
             cfg.append(Config(f"tank_{kind}_ppd{ppd}", "resolution", f"tank, {kind} k={k:g}, {ppd} particles per d",
                               {"kernel.kind": kind, "kernel.smoothing_scale": k}, "tank", ppd))
+    cfg += friction_configurations(eq25)
     if quick:
-        keep = ("baseline", "reference", "deriv_analytic", "continuity", "mu_0.01", "cu_0.4")
+        keep = ("baseline", "reference", "deriv_analytic", "continuity", "mu_0.01", "cu_0.4",
+                "friction_0.2", "paper_friction", "paper_friction_mu_f_0.5", "fric_reference")  # fmt: skip
         cfg = [c for c in cfg if c.name in keep]
+    return cfg
+
+
+#: the frictional configurations' collapse reference, and its fall-back
+FRICTION_REF = ("fric_reference", "paper_friction")
+
+
+def friction_configurations(eq25: float) -> list[Config]:
+    """Issue 8 in the study: the effect ``friction`` (docs/friction.md).
+
+    Group ``friction``: the friction effect added to a frictionless configuration, one
+    change each: to the baseline (mu = 3) with the glass-bead coefficient mu_f = 0.2 of
+    ``paper_collapse_friction`` and with 0.5; and to ``mu_0.01`` (the paper's mu), which
+    *is* ``paper_collapse_friction`` (``paper_friction``), with mu_f = 0.1, 0.2, 0.5.
+    Wall and bottom-row coefficient 0.2 throughout, as that scene configures it, so
+    that only the grain-grain mu_f changes. ``counterpart`` names the frictionless twin:
+    the cost ratio and the changes of the collapse are taken against it.
+
+    Group ``friction accuracy``: one accuracy choice changed from ``paper_friction``
+    (C_u, c_s, derivative, density), compared with ``fric_reference`` = ``paper_friction``
+    with C_u = 0.1 and c_s = 600 m/s, as ``reference`` is for the frictionless rows.
+    """
+    fr = "paper_collapse_friction"
+    cfg = [
+        Config("friction_0.2", "friction", "baseline + friction mu_f=0.2 (walls 0.2)",
+               {"dissipation.mu": 3.0}, base=fr, counterpart="baseline"),
+        Config("friction_0.5", "friction", "baseline + friction mu_f=0.5 (walls 0.2)",
+               {"dissipation.mu": 3.0, "friction.coefficient": 0.5}, base=fr, counterpart="baseline"),
+        Config("paper_friction", "friction", "mu=0.01 + friction mu_f=0.2 (walls 0.2): paper_collapse_friction",
+               base=fr, ref=FRICTION_REF, counterpart="mu_0.01"),
+        Config("paper_friction_mu_f_0.1", "friction", "mu=0.01 + friction mu_f=0.1 (walls 0.2)",
+               {"friction.coefficient": 0.1}, base=fr, ref=FRICTION_REF, counterpart="mu_0.01"),
+        Config("paper_friction_mu_f_0.5", "friction", "mu=0.01 + friction mu_f=0.5 (walls 0.2)",
+               {"friction.coefficient": 0.5}, base=fr, ref=FRICTION_REF, counterpart="mu_0.01"),
+    ]  # fmt: skip
+    acc = [
+        ("fric_reference", "C_u=0.1, c_s=600 (numerically converged paper_friction)",
+         {"integrator.courant": 0.1, "material.sound_speed": 600.0}, None),
+        ("fric_cu_0.1", "C_u=0.1", {"integrator.courant": 0.1}, None),
+        ("fric_cu_0.4", "C_u=0.4", {"integrator.courant": 0.4}, None),
+        ("fric_cs_eq25", f"c_s={eq25:.1f} (eq. 25 minimum)", {"material.sound_speed": round(eq25, 2)}, None),
+        ("fric_cs_180", "c_s=180", {"material.sound_speed": 180.0}, None),
+        ("fric_analytic", "analytic dW/dr", {"kernel.derivative": "analytic"}, None),
+        ("fric_continuity", "continuity, exact pair increments", {"integrator.density": "continuity"}, None),
+    ]  # fmt: skip
+    cfg += [Config(n, "friction accuracy", f"paper_friction, {c}", o, base=fr, ref=FRICTION_REF, counterpart=cp)
+            for n, c, o, cp in acc]  # fmt: skip
     return cfg
 
 
@@ -168,7 +235,7 @@ def hydrostatic_scene(cfg: Config, dur: Durations):
                 "bottom_particles": None, "mirror_walls.floor": True, "dissipation.mu": 3.0,
                 "geometry.per_layer": n, "geometry.layers": layers, "geometry.spacing": s, **over}  # fmt: skip
     else:
-        base = "paper_collapse_rest"
+        base = cfg.base
         width = (PER_LAYER + 0.5) * D
         over = {"geometry.channel_length": width, "geometry.gate_position": width, **over}
     over["end_time"] = dur.max_settle + dur.window + dur.drift + 1.0
@@ -176,7 +243,7 @@ def hydrostatic_scene(cfg: Config, dur: Durations):
 
 
 def collapse_scene(cfg: Config, dur: Durations):
-    return load_scene("paper_collapse_rest", {"gate.open_time": dur.gate, "end_time": dur.end, **cfg.over})
+    return load_scene(cfg.base, {"gate.open_time": dur.gate, "end_time": dur.end, **cfg.over})
 
 
 # --------------------------------------------------------------------------- measuring
@@ -184,9 +251,10 @@ def _clock():
     return time.perf_counter(), time.thread_time()
 
 
-def measure(cfg: Config, dur: Durations) -> dict:
+def measure(cfg: Config, dur: Durations, timers: dict | None = None) -> dict:
     """One configuration's errors and costs (module docstring). Never raises for a run
-    that diverges: ``status`` names the phase that failed, ``reason`` says why."""
+    that diverges: ``status`` names the phase that failed, ``reason`` says why.
+    ``timers``: where to keep the settled resting column (:func:`resting_column`)."""
     row: dict = {"name": cfg.name, "group": cfg.group, "change": cfg.change, "setup": cfg.setup, "ppd": cfg.ppd,
                  "status": "ok", "load_average": os.getloadavg()[0]}  # fmt: skip
     w_all, c_all = _clock()
@@ -208,22 +276,66 @@ def measure(cfg: Config, dur: Durations) -> dict:
                        particle_steps_per_s=sim.n * sim.step / max(w1 - w0, 1e-12))  # fmt: skip
         row.update(hydrostatic_errors(rep))
         phase = "resting"
-        row.update(resting_column(sim, dur))
+        row.update(resting_column(sim, dur, keep=timers, name=cfg.name))
     except DivergenceError as exc:
         row["status"] = f"diverged: {phase}"
         row["reason"] = str(exc)
     if cfg.setup == "column":
-        res = run_scene(collapse_scene(cfg, dur))
-        m = res.metrics
-        row.update(
-            collapse_status=res.status if res.status == "done" else f"{res.status}: {res.reason}",
-            came_to_rest=m["came_to_rest"], time_to_rest=m["time_to_rest"], runout_front=m["runout_front"],
-            initial_runout=m["initial_runout"], final_height=m["final_height"], collapse_steps=m["steps"],
-            collapse_wall_s=m["wall_time_s"],
-        )  # fmt: skip
+        row.update(collapse(cfg, dur))
     w1, c1 = _clock()
     row["total_wall_s"], row["total_cpu_s"] = w1 - w_all, c1 - c_all
     return row
+
+
+def collapse(cfg: Config, dur: Durations) -> dict:
+    """The collapse run (``run_scene``): deposit front and height, rest, and how the run
+    met (or missed) its rest criterion; its cost per particle-step (CPU of this thread,
+    compilation excluded, frame output included)."""
+    scene = collapse_scene(cfg, dur)
+    sim = build_simulation(scene)
+    try:
+        sim.initialise()  # compiled (or loaded) outside the timing
+    except DivergenceError:
+        pass  # run_scene reports it
+    w0, c0 = _clock()
+    res = run_scene(scene, sim=sim)
+    w1, c1 = _clock()
+    m = res.metrics
+    out = dict(
+        collapse_status=res.status if res.status == "done" else f"{res.status}: {res.reason}",
+        came_to_rest=m["came_to_rest"], time_to_rest=m["time_to_rest"], collapse_end_time=m["time"],
+        runout_front=m["runout_front"], runout_farthest=m["runout_farthest"], deposit_grains=m["deposit_grains"],
+        initial_runout=m["initial_runout"], final_height=m["final_height"], collapse_steps=m["steps"],
+        collapse_wall_s=w1 - w0, collapse_cpu_s=c1 - c0,
+        collapse_particle_steps_per_cpu_s=sim.n * m["steps"] / max(c1 - c0, 1e-12),
+    )  # fmt: skip
+    if res.status == "done":
+        out.update(rest_diagnostics(sim, scene, m))
+    return out
+
+
+def rest_diagnostics(sim, scene, m: dict) -> dict:
+    """At the end of the collapse, all in units of N m |g| d (N = all grains, the unit of
+    the rest criterion ``rest.kinetic_threshold``): the kinetic energy of all grains, of
+    the connected deposit (``metrics.deposit_front``) and of the grains outside it; how
+    many grains move faster than 1 cm/s; the friction work of the whole run."""
+    from ..engine import metrics as mx
+
+    mass = float(sim.params[st.P_MASS])
+    scale = sim.n * mass * 9.81 * sim.meta.grain_diameter
+    x = sim.x.astype(np.float64)
+    v = sim.v.astype(np.float64)
+    labels = mx.connected_components(x, 1.25 * sim.meta.grain_diameter)
+    vals, counts = np.unique(labels, return_counts=True)
+    dep = labels == vals[np.argmax(counts)]
+    ke = 0.5 * mass * (v * v).sum(1)
+    speed = np.sqrt((v * v).sum(1))
+    return dict(
+        rest_threshold=scene.rest.kinetic_threshold, kinetic_end_collapse=float(ke.sum()) / scale,
+        kinetic_end_deposit=float(ke[dep].sum()) / scale, kinetic_end_outside=float(ke[~dep].sum()) / scale,
+        grains_moving_end=int((speed > 0.01).sum()), grains_moving_end_deposit=int((speed[dep] > 0.01).sum()),
+        max_speed_end=float(speed.max()), work_friction_collapse=m["energy"].get("work_friction", 0.0) / scale,
+    )  # fmt: skip
 
 
 def hydrostatic_errors(rep: dict) -> dict:
@@ -245,10 +357,11 @@ def hydrostatic_errors(rep: dict) -> dict:
     )  # fmt: skip
 
 
-def resting_column(sim, dur: Durations, repeats: int = 3) -> dict:
+def resting_column(sim, dur: Durations, repeats: int = 3, keep: dict | None = None, name: str = "") -> dict:
     """From the settled column, relaxation removed: the energy the discretisation creates
     over ``dur.drift`` (units N m |g| d) and the final kinetic energy; and the cost, the
-    best of ``repeats`` timed runs of the first ``dur.drift / 5`` from the same state."""
+    best of ``repeats`` timed runs of the first ``dur.drift / 5`` from the same state.
+    ``keep[name]`` receives (sim, saved state, t0, window) for :func:`interleaved_cost`."""
     sim.params[st.P_RELAX_UNTIL] = -1.0
     scale = sim.n * float(sim.params[st.P_MASS]) * 9.81 * sim.meta.grain_diameter
     state = io.BytesIO()
@@ -265,6 +378,8 @@ def resting_column(sim, dur: Durations, repeats: int = 3) -> dict:
         if best is None or c1 - c0 < best[1]:
             best = (w1 - w0, c1 - c0)
     steps = sim.step - s0
+    if keep is not None:
+        keep[name] = (sim, state.getvalue(), t0, window)
     state.seek(0)
     sim.restore(state)
     e0 = sim.energy()
@@ -278,18 +393,81 @@ def resting_column(sim, dur: Durations, repeats: int = 3) -> dict:
     )  # fmt: skip
 
 
-def add_collapse_errors(rows: list[dict]) -> str:
-    """Runout (spreading) and final-height errors against ``reference`` (else ``baseline``)."""
+def add_collapse_errors(rows: list[dict], configs=None) -> str:
+    """Runout (spreading of the connected-deposit front) and final-height errors of each
+    row against its reference: the first name of its ``Config.ref`` present and done
+    (frictionless rows: ``reference``, else ``baseline``; frictional ones
+    ``fric_reference``, else ``paper_friction``, else the frictionless one). Returns the
+    frictionless rows' reference name ("" if none)."""
     by = {r["name"]: r for r in rows}
-    ref = by.get("reference") or by.get("baseline")
-    ok = ref is not None and ref.get("collapse_status") == "done"
+    refs = {c.name: c.ref for c in configs} if configs is not None else {}
+    default = ("reference", "baseline")
+
+    def done(name):
+        return name in by and by[name].get("collapse_status") == "done"
+
     for r in rows:
-        if not ok or r.get("collapse_status") != "done":
+        chain = tuple(refs.get(r["name"], default)) + default
+        ref_name = next((n for n in chain if done(n)), None)
+        if ref_name is None or r.get("collapse_status") != "done":
             continue
+        ref = by[ref_name]
+        r["collapse_reference"] = ref_name
         spread_ref = ref["runout_front"] - ref["initial_runout"]
         r["runout_error"] = abs((r["runout_front"] - r["initial_runout"]) - spread_ref) / spread_ref
         r["height_error"] = abs(r["final_height"] - ref["final_height"]) / ref["final_height"]
-    return ref["name"] if ok else ""
+    return next((n for n in default if done(n)), "")
+
+
+def interleaved_cost(timers: dict, names, repeats: int = 5) -> dict:
+    """Particle-steps per CPU second of the resting columns ``names``, timed alternately
+    (A B A B ...) in one stretch from their saved states, best of ``repeats`` each: a
+    cost ratio that a change of the machine's load between the rows' own measurements
+    does not bias."""
+    best = {n: math.inf for n in names}
+    steps = {}
+    for _ in range(repeats):
+        for n in names:
+            sim, state, t0, window = timers[n]
+            sim.restore(io.BytesIO(state))
+            s0 = sim.step
+            _, c0 = _clock()
+            sim.advance_to(t0 + window)
+            _, c1 = _clock()
+            best[n] = min(best[n], c1 - c0)
+            steps[n] = sim.step - s0
+    return {n: timers[n][0].n * steps[n] / best[n] for n in names}
+
+
+def add_counterparts(rows: list[dict], configs, timers: dict | None = None) -> dict:
+    """For each row with a ``Config.counterpart`` in the sweep (friction rows: the same
+    configuration without friction): the cost ratio with / without, in CPU time per
+    particle-step on the resting column (``cost_ratio``: each row's own measurement;
+    ``cost_ratio_interleaved``: both timed alternately after the sweep, from ``timers``)
+    and in the collapse (``cost_ratio_collapse``, different work: each run stops at rest
+    or its end time), and what friction changes: front and height with minus without
+    [m]. Returns {name: {...}} of those rows for the JSON summary."""
+    by = {r["name"]: r for r in rows}
+    out = {}
+    for c in configs:
+        r, w = by.get(c.name), by.get(c.counterpart) if c.counterpart else None
+        if r is None or w is None:
+            continue
+        s = {"counterpart": c.counterpart}
+        if _finite(r.get("particle_steps_per_cpu_s")) and _finite(w.get("particle_steps_per_cpu_s")):
+            s["cost_ratio"] = w["particle_steps_per_cpu_s"] / r["particle_steps_per_cpu_s"]
+        if timers and c.name in timers and c.counterpart in timers:
+            ps = interleaved_cost(timers, (c.counterpart, c.name))
+            s["cost_ratio_interleaved"] = ps[c.counterpart] / ps[c.name]
+            s["interleaved_particle_steps_per_cpu_s"] = ps
+        if _finite(r.get("collapse_particle_steps_per_cpu_s")) and _finite(w.get("collapse_particle_steps_per_cpu_s")):
+            s["cost_ratio_collapse"] = w["collapse_particle_steps_per_cpu_s"] / r["collapse_particle_steps_per_cpu_s"]
+        if r.get("collapse_status") == "done" and w.get("collapse_status") == "done":
+            s["front_change"] = r["runout_front"] - w["runout_front"]
+            s["height_change"] = r["final_height"] - w["final_height"]
+        r.update(s)
+        out[c.name] = s
+    return out
 
 
 # --------------------------------------------------------------------------- analysis
@@ -322,6 +500,17 @@ def cost_per_digit(rows, error_key, cost_key="cpu_per_sim_s") -> dict | None:
     return out
 
 
+def front_rows(rows, which: str) -> list[dict]:
+    """The rows one Pareto front is drawn through: ``frictionless`` = the accuracy
+    choices without friction (not the groups ``friction*``); ``frictional`` =
+    ``paper_friction`` and the group ``friction accuracy`` (one accuracy choice changed,
+    the same mu_f = 0.2, collapse errors against ``fric_reference``). The other friction
+    rows change the physics (mu_f, friction on or off): their "errors" are changes."""
+    if which == "frictionless":
+        return [r for r in rows if not str(r.get("group", "")).startswith("friction")]
+    return [r for r in rows if r.get("group") == "friction accuracy" or r.get("name") == "paper_friction"]
+
+
 def _finite(v) -> bool:
     return isinstance(v, int | float) and math.isfinite(v)
 
@@ -332,7 +521,8 @@ COLUMNS = [
     ("pressure_error", "p error [rho0 g H] %", "pct"), ("corner_error", "corner %", "pct"),
     ("axis_error", "axis %", "pct"), ("rms_error", "rms %", "pct"), ("surface_density_error", "surface rho %", "pct"),
     ("energy_drift", "drift [N m g d]", "{:+.2g}"), ("runout_error", "runout %", "pct"),
-    ("height_error", "height %", "pct"), ("came_to_rest", "rest", "{}"),
+    ("height_error", "height %", "pct"), ("collapse_reference", "vs", "{}"), ("runout_front", "front [m]", "{:.3f}"),
+    ("final_height", "H [m]", "{:.4f}"), ("came_to_rest", "rest", "{}"),
     ("cpu_per_sim_s", "CPU s / sim s", "{:.3g}"), ("wall_per_sim_s", "wall s / sim s", "{:.3g}"),
     ("particle_steps_per_cpu_s", "M part-steps / CPU s", "M"),
 ]  # fmt: skip
@@ -355,6 +545,37 @@ def _fmt(v, f):
     return f.format(v)
 
 
+#: the friction table: each friction row against its frictionless counterpart, and its rest
+FRICTION_COLUMNS = [
+    ("name", "config", "{}"), ("counterpart", "without friction", "{}"),
+    ("cost_ratio", "cost ratio, resting", "{:.3f}"), ("cost_ratio_interleaved", "cost ratio, interleaved", "{:.3f}"),
+    ("cost_ratio_collapse", "cost ratio, collapse", "{:.3f}"),
+    ("runout_front", "front [m]", "{:.3f}"), ("front_change", "front change [m]", "{:+.4f}"),
+    ("final_height", "H [m]", "{:.4f}"), ("height_change", "H change [m]", "{:+.4f}"),
+    ("runout_error", "runout % vs ref", "pct"), ("height_error", "height % vs ref", "pct"),
+    ("collapse_reference", "ref", "{}"),
+    ("came_to_rest", "rest", "{}"), ("time_to_rest", "rest from [s]", "{:.2f}"),
+    ("kinetic_end_collapse", "KE end [N m g d]", "{:.2g}"), ("kinetic_end_deposit", "KE deposit", "{:.2g}"),
+    ("kinetic_end_outside", "KE outside", "{:.2g}"), ("deposit_grains", "deposit grains", "{}"),
+    ("grains_moving_end", "moving > 1 cm/s", "{}"), ("runout_farthest", "farthest [m]", "{:.3f}"),
+    ("work_friction_collapse", "friction work [N m g d]", "{:.3g}"),
+]  # fmt: skip
+
+
+def friction_table(rows) -> str:
+    """The friction rows (group ``friction*``) and their counterparts: what friction
+    costs and changes, and how each collapse met (or missed) the rest criterion."""
+    names = {r["name"] for r in rows}
+    wanted = [r for r in rows if str(r["group"]).startswith("friction")]
+    twins = {r.get("counterpart") for r in wanted} & names
+    shown = [r for r in rows if r["name"] in twins] + wanted
+    head = "| " + " | ".join(t for _, t, _ in FRICTION_COLUMNS) + " |"
+    lines = [head, "|" + "---|" * len(FRICTION_COLUMNS)]
+    for r in shown:
+        lines.append("| " + " | ".join(_fmt(r.get(k), f) for k, _, f in FRICTION_COLUMNS) + " |")
+    return "\n".join(lines)
+
+
 def markdown_table(rows) -> str:
     head = "| " + " | ".join(t for _, t, _ in COLUMNS) + " |"
     lines = [head, "|" + "---|" * len(COLUMNS)]
@@ -364,6 +585,10 @@ def markdown_table(rows) -> str:
             cells[[k for k, _, _ in COLUMNS].index("came_to_rest")] = "diverged"
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
+
+
+def _marker(r) -> str:
+    return "s" if str(r.get("group", "")).startswith("friction") else "o"
 
 
 def plot_pareto(rows, path, ref_name: str):
@@ -382,12 +607,12 @@ def plot_pareto(rows, path, ref_name: str):
             pts = [r for r in pts if r["setup"] == "column"]
         shown = [r for r in pts if _finite(r.get(key)) and r[key] > 0]
         for r in shown:
-            ax.scatter(r["cpu_per_sim_s"], r[key], color=colours[r["group"]], s=30, zorder=3)
+            ax.scatter(r["cpu_per_sim_s"], r[key], color=colours[r["group"]], s=30, zorder=3, marker=_marker(r))
             ax.annotate(r["name"], (r["cpu_per_sim_s"], r[key]), fontsize=6, xytext=(3, 2), textcoords="offset points")
         exact = [r for r in pts if r.get(key) == 0.0]  # the collapse reference itself
         bottom = min([r[key] for r in shown], default=1e-3) / 1.5
         for r in exact:
-            ax.scatter(r["cpu_per_sim_s"], bottom, marker="*", color=colours[r["group"]], s=60)
+            ax.scatter(r["cpu_per_sim_s"], bottom, marker="*", color=colours[r["group"]], s=90)
             ax.annotate(r["name"] + " (= 0)", (r["cpu_per_sim_s"], bottom), fontsize=6, xytext=(3, 2),
                         textcoords="offset points")  # fmt: skip
         failed = [r for r in pts if r not in shown and r not in exact]
@@ -396,24 +621,45 @@ def plot_pareto(rows, path, ref_name: str):
             ax.scatter(r["cpu_per_sim_s"], top, marker="x", color=colours[r["group"]], s=30)
             ax.annotate(r["name"], (r["cpu_per_sim_s"], top), fontsize=6, rotation=60, xytext=(2, 3),
                         textcoords="offset points")  # fmt: skip
-        cd = cost_per_digit(shown, key)
-        if cd and len(cd["front"]) > 1:
-            fx = [p["cost"] for p in cd["front"]]
-            fy = [p["error"] for p in cd["front"]]
-            ax.step(fx, fy, where="post", color="k", lw=1, zorder=2)
+        for which, ls in (("frictionless", "-"), ("frictional", "--")):
+            cd = cost_per_digit(front_rows(shown, which), key)
+            if cd and len(cd["front"]) > 1:
+                fx = [p["cost"] for p in cd["front"]]
+                fy = [p["error"] for p in cd["front"]]
+                ax.step(fx, fy, where="post", color="k", lw=1, ls=ls, zorder=2)
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel("cost: CPU seconds per simulated second (one core)")
         ax.set_ylabel("relative error")
-        ax.set_title(title + ("\n(x: diverged, drawn at the top; line: Pareto front)" if failed else
-                              "\n(line: Pareto front)"), fontsize=9)  # fmt: skip
+        fronts = "lines: Pareto fronts, dashed: frictional"
+        ax.set_title(title + (f"\n(x: diverged, drawn at the top; {fronts})" if failed else f"\n({fronts})"),
+                     fontsize=9)  # fmt: skip
         ax.grid(True, which="both", alpha=0.3)
-    handles = [plt.Line2D([], [], marker="o", ls="", color=colours[g], label=g) for g in groups]
+    handles = [plt.Line2D([], [], marker="s" if g.startswith("friction") else "o", ls="", color=colours[g], label=g)
+               for g in groups]  # fmt: skip
     fig.legend(handles=handles, fontsize=8, loc="lower center", ncol=min(len(groups), 6))
-    fig.suptitle(f"sph-service: accuracy against cost (collapse reference: {ref_name})", fontsize=10)
+    fric_ref = next((r.get("collapse_reference") for r in rows if r["name"] == "paper_friction"), None)
+    fig.suptitle(f"sph-service: accuracy against cost (collapse reference: {ref_name}"
+                 + (f"; squares: friction, mu = 0.01 rows against {fric_ref}" if fric_ref else "") + ")",
+                 fontsize=10)  # fmt: skip
     fig.tight_layout(rect=(0, 0.05, 1, 1))
     fig.savefig(path)
     plt.close(fig)
+
+
+def _commit() -> str:
+    """The git commit of the source tree ('+' if it has uncommitted changes), or ''."""
+    import subprocess
+
+    root = Path(__file__).resolve().parents[2]
+    try:
+        head = subprocess.run(["git", "-C", str(root), "rev-parse", "--short", "HEAD"], capture_output=True,
+                              text=True, timeout=10).stdout.strip()  # fmt: skip
+        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, timeout=10).stdout.strip()  # fmt: skip
+    except (OSError, subprocess.SubprocessError):
+        return ""
+    return head + ("+" if head and dirty else "")
 
 
 def run_study(configs, dur: Durations, out_dir, progress=print) -> dict:
@@ -424,21 +670,33 @@ def run_study(configs, dur: Durations, out_dir, progress=print) -> dict:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     rows = []
+    timers: dict = {}
+    started = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+    load_start = os.getloadavg()
     t_start = time.perf_counter()
     for i, cfg in enumerate(configs):
-        row = measure(cfg, dur)
+        row = measure(cfg, dur, timers)
         rows.append(row)
         if progress:
             progress(f"[{i + 1}/{len(configs)}] {cfg.name}: {row['status']}, rms {_fmt(row.get('rms_error'), 'pct')} %, "
                      f"{row['total_wall_s']:.1f} s wall")  # fmt: skip
-    ref = add_collapse_errors(rows)
+    ref = add_collapse_errors(rows, configs)
+    friction = add_counterparts(rows, configs, timers)
     doc = {
+        "started_utc": started,
+        "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "commit": _commit(),
+        "load_average_start": load_start,
         "load_average_end": os.getloadavg(),
         "durations": asdict(dur),
         "collapse_reference": ref,
+        "friction_reference": next((r["collapse_reference"] for r in rows
+                                    if r["name"] == "paper_friction" and "collapse_reference" in r), ""),  # fmt: skip
         "machine": {"cpus": os.cpu_count(), "numba": numba.__version__, "threads_used": 1},
         "sweep_wall_s": time.perf_counter() - t_start,
-        "cost_per_digit": {k: cost_per_digit(rows, k) for k in ERRORS},
+        "cost_per_digit": {k: cost_per_digit(front_rows(rows, "frictionless"), k) for k in ERRORS},
+        "cost_per_digit_friction": {k: cost_per_digit(front_rows(rows, "frictional"), k) for k in ERRORS},
+        "friction": friction,
         "rows": rows,
     }
     write_outputs(doc, out)
@@ -454,7 +712,10 @@ def write_outputs(doc: dict, out: Path) -> None:
         w = csv.DictWriter(f, fieldnames=keys)
         w.writeheader()
         w.writerows(rows)
-    (out / "accuracy_table.md").write_text(markdown_table(rows) + "\n")
+    table = markdown_table(rows)
+    if any(r.get("counterpart") or str(r.get("group", "")).startswith("friction") for r in rows):
+        table += "\n\n" + friction_table(rows)
+    (out / "accuracy_table.md").write_text(table + "\n")
     plot_pareto(rows, out / "accuracy_pareto.png", doc["collapse_reference"])
 
 
@@ -483,7 +744,7 @@ def main(args) -> int:
 
 
 def add_arguments(p):
-    p.add_argument("--quick", action="store_true", help="six configurations, short runs (a few minutes)")
+    p.add_argument("--quick", action="store_true", help="ten configurations (four with friction), short runs (minutes)")
     p.add_argument("--out", default="runs/accuracy", help="output folder (default: runs/accuracy)")
     p.add_argument("--only", help="comma-separated configuration names, from the full list")
     p.add_argument("--tiny", action="store_true", help="smoke test: meaningless durations, every code path")
