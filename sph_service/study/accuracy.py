@@ -26,10 +26,11 @@ C_u = 0.2, float64 -- and is measured on the same work:
 3. **Collapse** (column set-up only): ``paper_collapse_rest`` (friction rows:
    ``paper_collapse_friction``) with the same change, gate opened after settling; the
    front of the connected deposit (``metrics.deposit_front``) and the final height,
-   relative to the configuration ``reference`` (the baseline with C_u = 0.1 and c_s = 600 m/s: the
-   same model with the time and compressibility errors made small). The runout error
-   is that of the spreading L - L_i; the front is the edge of a grain, so it moves in
-   steps of about a grain diameter (one d is 12 % of the paper column's spreading).
+   relative to the configuration ``reference`` (the baseline with C_u = 0.1 and
+   c_s = 600 m/s: the same model with the time and compressibility errors made small).
+   The runout error is that of the spreading L - L_i; the front is the edge of a grain,
+   so it moves in steps of about a grain diameter (one d is 10-25 % of the paper
+   column's spreading).
 
 **Friction** (issue 8, :func:`friction_configurations`): the effect ``friction``
 (regularised Coulomb, docs/friction.md) added to the baseline and to ``mu_0.01``
@@ -211,16 +212,15 @@ def friction_configurations(eq25: float) -> list[Config]:
     ]  # fmt: skip
     acc = [
         ("fric_reference", "C_u=0.1, c_s=600 (numerically converged paper_friction)",
-         {"integrator.courant": 0.1, "material.sound_speed": 600.0}, None),
-        ("fric_cu_0.1", "C_u=0.1", {"integrator.courant": 0.1}, None),
-        ("fric_cu_0.4", "C_u=0.4", {"integrator.courant": 0.4}, None),
-        ("fric_cs_eq25", f"c_s={eq25:.1f} (eq. 25 minimum)", {"material.sound_speed": round(eq25, 2)}, None),
-        ("fric_cs_180", "c_s=180", {"material.sound_speed": 180.0}, None),
-        ("fric_analytic", "analytic dW/dr", {"kernel.derivative": "analytic"}, None),
-        ("fric_continuity", "continuity, exact pair increments", {"integrator.density": "continuity"}, None),
+         {"integrator.courant": 0.1, "material.sound_speed": 600.0}),
+        ("fric_cu_0.1", "C_u=0.1", {"integrator.courant": 0.1}),
+        ("fric_cu_0.4", "C_u=0.4", {"integrator.courant": 0.4}),
+        ("fric_cs_eq25", f"c_s={eq25:.1f} (eq. 25 minimum)", {"material.sound_speed": round(eq25, 2)}),
+        ("fric_cs_180", "c_s=180", {"material.sound_speed": 180.0}),
+        ("fric_analytic", "analytic dW/dr", {"kernel.derivative": "analytic"}),
+        ("fric_continuity", "continuity, exact pair increments", {"integrator.density": "continuity"}),
     ]  # fmt: skip
-    cfg += [Config(n, "friction accuracy", f"paper_friction, {c}", o, base=fr, ref=FRICTION_REF, counterpart=cp)
-            for n, c, o, cp in acc]  # fmt: skip
+    cfg += [Config(n, "friction accuracy", f"paper_friction, {c}", o, base=fr, ref=FRICTION_REF) for n, c, o in acc]
     return cfg
 
 
