@@ -35,6 +35,10 @@ WIDE = dict(geometry__layers=4, geometry__per_layer=5, geometry__jitter=0.15, ge
                                 geometry__channel_length=0.2)),
         ("paper_collapse", dict(geometry__layers=4, geometry__per_layer=5, geometry__jitter=0.15,
                                 geometry__channel_length=0.2, kernel__derivative="analytic")),
+        # one jostled layer on the bottom row: the fit through grains at nearly one
+        # height, whose slope is scaled down (stepper.BOTTOM_FIT_SPREAD)
+        ("paper_collapse", dict(geometry__layers=1, geometry__per_layer=5, geometry__jitter=0.15,
+                                geometry__channel_length=0.2)),
         ("column_1d", dict(geometry__layers=8, geometry__jitter=0.2)),
         # a wide kernel (support 2h): the density pass keeps each pair's (dW/dr)/r for
         # the force pass (stepper.stores_pair_gradients)
@@ -241,6 +245,42 @@ def test_parallel_stepper_equals_its_serial_twin():
     np.testing.assert_allclose(serial.acc, par.acc, rtol=1e-12, atol=1e-15)
 
 
+def jostled_layer(scene, per_layer):
+    """One layer of grains on the bottom row, gate closed, no relaxation, kicked at
+    random (0.05 m/s rms), analytic derivative, the paper's mu = 0.01."""
+    sim = sim_of(scene, geometry__layers=1, geometry__per_layer=per_layer, kernel__derivative="analytic",
+                 gate__open_time=100.0, relaxation__until=0.0)
+    sim.v[:] = np.random.default_rng(1).normal(0.0, 0.05, sim.v.shape)
+    sim.refresh_forces()
+    return sim
+
+
+@pytest.mark.parametrize("per_layer", [3, 5])
+def test_jostled_single_layer_on_the_floor_gains_little_energy(per_layer):
+    """The bottom row's extrapolated pressure is not derived from a potential, so it can
+    feed energy in (MODEL.md); a fit through grains at nearly one height used to do so
+    without bound: kinetic energy x50-80 in 3 s, 0.4-1.1 J created. With the slope scaled
+    down there (stepper.BOTTOM_FIT_SPREAD) it stays within 1.6 x its initial value
+    (measured over 6 s; 0.03 J created): bound 3 x over 3 s."""
+    sim = jostled_layer("paper_collapse", per_layer)
+    ke0, ke_max = sim.energy()["kinetic"], 0.0
+    for t in np.arange(0.25, 3.01, 0.25):
+        sim.advance_to(t)
+        ke_max = max(ke_max, sim.energy()["kinetic"])
+    assert ke_max < 3.0 * ke0
+
+
+def test_jostled_single_layer_with_friction_comes_to_rest():
+    """The same layer with friction (mu_f = 0.2 between grains and on the floor): its
+    kinetic energy decays to 1e-6 of the initial within 1.5 s (measured: < 1e-20).
+    Before the fix above it stayed at ~1e-3 J for ever: the frictional collapses of the
+    aspect-ratio series (docs/collapse.md) could not come to rest."""
+    sim = jostled_layer("paper_collapse_friction", 3)
+    ke0 = sim.energy()["kinetic"]
+    sim.advance_to(1.5)
+    assert sim.energy()["kinetic"] < 1e-6 * ke0
+
+
 @pytest.mark.parametrize("wide", [False, True])
 def test_neighbour_list_overflow_grows_and_changes_nothing(wide):
     """A list too small for the neighbours is grown inside the step (the density pass
@@ -304,3 +344,18 @@ def test_pressure_integer_gamma_equals_pow(gamma):
     ref = pressure_reference(rho, rho0, c, gamma)
     np.testing.assert_allclose(got, ref, rtol=1e-13, atol=1e-12 * ref.max())
     assert np.all(got[rho < rho0] == 0.0)
+
+
+def test_restitution_of_a_grain_dropped_on_the_bottom_row():
+    """Without dissipation the contact with the bottom row is conservative (analytic
+    derivative): the grain rebounds to its drop height, e = 1 (measured 1 + 3e-7; bound
+    1e-4, the time step's error). Dissipation mu removes energy at every bounce, more
+    the larger mu: e < 1 and decreasing (measured 0.994, 0.892, 0.612 for mu = 0.01,
+    0.2, 1, independent of the drop height within 0.3 %; benchmarks/restitution.py)."""
+    from sph_service.checks.restitution import restitution
+
+    e = {mu: restitution("paper_collapse", mu, overrides={"kernel.derivative": "analytic"})["e"]
+         for mu in (0.0, 0.01, 0.2, 1.0)}
+    assert all(len(v) == 3 for v in e.values())
+    assert max(abs(x - 1.0) for x in e[0.0]) < 1e-4
+    assert 1.0 > e[0.01][0] > e[0.2][0] > e[1.0][0] > 0.0
