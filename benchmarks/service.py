@@ -12,7 +12,8 @@ variant - best bare) / best bare; ``in_calls_ms_per_frame``, the time inside eac
 observer's calls on whichever thread makes them (the recorders' thread, the engine
 thread for the publisher); ``engine_thread_ms_per_frame`` and
 ``overhead_engine_thread``, the time the engine thread spends handing frames over
-(absolute, and over the best bare wall time). On a shared machine the CPU figures are
+(absolute, and over the best bare wall time); ``sim_flush_waits``, per run, the frames
+at which the engine had to wait for the simulated-time flush. On a shared machine the CPU figures are
 steadier than the wall times. Numba's compilation is paid in a warm-up run first.
 
 Cases: ``collapse``, paper_collapse as shipped (3.6 s, a frame every 0.02 s);
@@ -128,6 +129,7 @@ def bench_case(name, scene, variants, repeats, session, keys, out: Path, flush_s
     walls = {v: [] for v in variants}
     cpus = {v: [] for v in variants}
     in_call = {v: [] for v in variants}
+    flush_waits = {v: [] for v in variants}  # frames at which the engine waited for a flush
     steps, frames, published = set(), None, None
     for k in range(repeats):
         order = variants[k % len(variants):] + variants[:k % len(variants)]  # rotate: no order bias
@@ -138,6 +140,7 @@ def bench_case(name, scene, variants, repeats, session, keys, out: Path, flush_s
             errors = [e for a in attached for e in fan_errors(a.observer)]
             assert not errors, errors
             walls[v].append(wall)
+            flush_waits[v].append(sum(a.observer.waits for a in attached if isinstance(a.observer, SimTimeFlush)))
             cpus[v].append(cpu)
             in_call[v].append({**{p: o.seconds for p, o in obs.items()},
                                "engine_thread": sum(a.seconds for a in attached)})
@@ -159,6 +162,7 @@ def bench_case(name, scene, variants, repeats, session, keys, out: Path, flush_s
             "in_calls_ms_per_frame": {p: 1e3 * t / frames for p, t in calls.items()},
             "engine_thread_ms_per_frame": 1e3 * engine / frames,
             "overhead_engine_thread": engine / bare_wall,
+            "sim_flush_waits": flush_waits[v],
         }
     return row
 
