@@ -450,7 +450,10 @@ def test_fmu_runs_in_a_c_master_with_libpython_preloaded(fmu, tmp_path):
     names = ("settling_time", "gate_opening", "sim_time", "runout")
     args = [str(master), str(unzipped), md.guid] + [vr[n] for n in names]
     env = {k: v for k, v in os.environ.items() if not k.startswith("PYTHON")}
-    env["PYTHONPATH"] = site.getsitepackages()[0]
+    # the environment's packages only (docs/examples/venv_only): with the base
+    # installation's scipy visible the master aborts at exit (docs/cosimulation.md)
+    venv_only = DOCS.parent / "examples" / "venv_only"
+    env["PYTHONPATH"] = os.pathsep.join([str(venv_only), site.getsitepackages()[0]])
     bare = subprocess.run(args, env=env, capture_output=True, text=True, timeout=120)
     assert bare.returncode == 1 and "undefined symbol" in bare.stderr
     env["LD_PRELOAD"] = str(libpython)
