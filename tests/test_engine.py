@@ -2,6 +2,8 @@
 
 import math
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -220,7 +222,8 @@ def test_state_round_trip_bit_identical(tmp_path):
         np.testing.assert_array_equal(getattr(a, k), getattr(b, k))
 
 
-def test_parallel_stepper_equals_its_serial_twin():
+@pytest.mark.parametrize("density", ["summation", "continuity"])
+def test_parallel_stepper_equals_its_serial_twin(density):
     """The time loop compiled with numba's parallel loops (on 2 threads) and its serial
     twin compute the same steps: every per-grain sum runs in the same order in both,
     so positions, velocities and densities agree bit for bit; only the energy
@@ -228,7 +231,7 @@ def test_parallel_stepper_equals_its_serial_twin():
     import numba
 
     kw = dict(geometry__layers=6, geometry__per_layer=7, geometry__jitter=0.15, geometry__channel_length=0.2,
-              gate__open_time=0.01)
+              gate__open_time=0.01, integrator__density=density)
     serial, par = sim_of("paper_collapse", **kw), sim_of("paper_collapse", **kw)
     assert not serial.parallel
     par.parallel = True
@@ -243,6 +246,32 @@ def test_parallel_stepper_equals_its_serial_twin():
     for k in ("x", "v", "rho", "p", "ids", "walls"):
         np.testing.assert_array_equal(getattr(serial, k), getattr(par, k))
     np.testing.assert_allclose(serial.acc, par.acc, rtol=1e-12, atol=1e-15)
+
+
+SERIAL_RUN = """
+import numba.np.ufunc.parallel as parallel_runtime
+from tests._scenes import sim_of
+sim = sim_of("paper_collapse", geometry__layers=6, geometry__per_layer=7, geometry__jitter=0.15,
+             geometry__channel_length=0.2, gate__open_time=0.01, integrator__density={density!r})
+assert not sim.parallel
+sim.advance_to(0.01)
+print(sim.step, parallel_runtime._is_initialized)
+"""
+
+
+@pytest.mark.parametrize("density", ["summation", "continuity"])
+def test_serial_twin_runs_no_parallel_loop(density):
+    """The serial twin must not reach numba's parallel runtime, which takes the GIL at
+    every loop launch: in a fresh process a small scene's run leaves the runtime
+    uninitialised. With density by continuity the serial twin calls the continuity
+    passes' own serial twins (engine/twins.py); it called the parallel ones before."""
+    import subprocess
+    import sys
+
+    root = Path(__file__).resolve().parents[1]
+    out = subprocess.run([sys.executable, "-c", SERIAL_RUN.format(density=density)], cwd=root, capture_output=True,
+                         text=True, timeout=600, check=True).stdout.split()  # fmt: skip
+    assert int(out[0]) > 10 and out[1] == "False"
 
 
 def jostled_layer(scene, per_layer):

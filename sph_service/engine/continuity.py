@@ -59,6 +59,7 @@ from numba import njit, prange
 from .eos import pressure
 from .kernels import COMPOSITE, DERIV_COMPOSITE, MULLER, kernel_f, spline_sigma
 from .neighbours import dist2
+from .twins import compile_twins
 
 SUMMATION, CONTINUITY = 0, 1
 DENSITY_MODES = {"summation": SUMMATION, "continuity": CONTINUITY}
@@ -104,8 +105,7 @@ def _wc_sum(kind, deriv, dim, i, si, xs, rho_s, bx, brho, nbr, nbr_n, h, d_over_
     return acc
 
 
-@njit(cache=True, parallel=True)
-def continuity_density(kind, deriv, dim, n, m, rho0, c2, gamma, h, d_over_h, rho, p, cont_t, rs, irs, ps,
+def _continuity_density(kind, deriv, dim, n, m, rho0, c2, gamma, h, d_over_h, rho, p, cont_t, rs, irs, ps,
                        rho_old_s, xs, order, nbr, nbr_n, bx, brho, bsrc, n_fixed, n_b):  # fmt: skip
     """rho^{n+1} = rho^n (1 + S^new - T^n) at the new positions, then P (5).
 
@@ -134,11 +134,16 @@ def continuity_density(kind, deriv, dim, n, m, rho0, c2, gamma, h, d_over_h, rho
         ps[si] = p[i]
 
 
-@njit(cache=True, parallel=True)
-def continuity_memory(kind, deriv, dim, n, m, h, d_over_h, cont_t, rs, xs, order, nbr, nbr_n, bx, brho):
+def _continuity_memory(kind, deriv, dim, n, m, h, d_over_h, cont_t, rs, xs, order, nbr, nbr_n, bx, brho):
     """T_i = sum_j (m / rho_j) W_c(r_ij) at the current positions and densities (``rs``
     in cell order; boundary densities ``brho`` already set): the next step's old sum."""
     scale = m / h**dim
     for si in prange(n):
         i = order[si]
         cont_t[i] = scale * _wc_sum(kind, deriv, dim, i, si, xs, rs, bx, brho, nbr, nbr_n, h, d_over_h)
+
+
+# each pass compiled for numba's threads and as a serial twin (twins.py); the stepper
+# calls the pair that matches its own compilation
+continuity_density, continuity_density_serial = compile_twins(_continuity_density)
+continuity_memory, continuity_memory_serial = compile_twins(_continuity_memory)

@@ -47,16 +47,22 @@ from __future__ import annotations
 
 import functools
 import math
-import types
 from dataclasses import dataclass
 
 import numpy as np
 from numba import njit, prange
 
-from .continuity import CONTINUITY, continuity_density, continuity_memory
+from .continuity import (
+    CONTINUITY,
+    continuity_density,
+    continuity_density_serial,
+    continuity_memory,
+    continuity_memory_serial,
+)
 from .eos import density_from_pressure, pressure
 from .kernels import SUPPORT, SUPPORT_TOL, kernel_df, kernel_df_over_q, kernel_f, kernel_f_q2
 from .neighbours import PAD, build_cell_list, cell_index, dist2, sort_into_cells
+from .twins import renamed_serial
 
 # --- params[] layout (all SI units) -------------------------------------------------
 P_H = 0  # smoothing length h [m]
@@ -794,10 +800,12 @@ def make_stepper(spec: StepperSpec, parallel: bool = True):
 
     if parallel:
         return njit(cache=True, parallel=True, fastmath=False, nogil=True)(advance)
-    # A name of its own: numba's cache index keys on the function (qualified name,
-    # bytecode, closure) and not on the compile flags, so the twins must differ in name.
-    serial = types.FunctionType(advance.__code__, advance.__globals__, "advance_serial", None, advance.__closure__)
-    serial.__qualname__ = advance.__qualname__ + "_serial"
+    # the serial twin calls the continuity passes' serial twins under the same names: a
+    # parallel pass inside it would fork/join and take the GIL at every step. (Through
+    # its globals, not its closure: numba's cache key hashes closure contents, and a
+    # dispatcher's hash differs from one process to the next.)
+    serial = renamed_serial(advance, {"continuity_density": continuity_density_serial,
+                                      "continuity_memory": continuity_memory_serial})  # fmt: skip
     return njit(cache=True, fastmath=False, nogil=True)(serial)
 
 

@@ -1,0 +1,37 @@
+"""Parallel and serial compilations of one numba function.
+
+A loop written with ``prange`` runs on numba's threads when compiled with
+``parallel=True`` and as a plain loop otherwise. Small scenes, and runs on one thread,
+use the serial compilation (stepper.make_stepper): it costs no fork/join per loop and,
+unlike numba's parallel loops, never takes the GIL. Numba's on-disk cache keys a
+function by its qualified name, bytecode and closure, not by its compile flags, so the
+serial twin is a copy of the function under a name of its own.
+"""
+
+from __future__ import annotations
+
+import types
+
+from numba import njit
+
+SERIAL_SUFFIX = "_serial"
+
+
+def renamed_serial(func, serial_globals=None):
+    """``func`` (a plain Python function) under the name ``<name>_serial``, same code
+    and closure: what numba's cache tells apart from the parallel compilation.
+
+    serial_globals: global names to rebind for the twin (each parallel callee to its
+    own serial twin); the twin then reads a copy of ``func``'s globals."""
+    glob = func.__globals__ if not serial_globals else {**func.__globals__, **serial_globals}
+    twin = types.FunctionType(func.__code__, glob, func.__name__ + SERIAL_SUFFIX, func.__defaults__, func.__closure__)
+    twin.__qualname__ = func.__qualname__ + SERIAL_SUFFIX
+    twin.__module__ = func.__module__
+    twin.__doc__ = func.__doc__
+    return twin
+
+
+def compile_twins(func, **flags):
+    """(parallel, serial) numba compilations of ``func``, both cached."""
+    return (njit(cache=True, parallel=True, **flags)(func),
+            njit(cache=True, **flags)(renamed_serial(func)))  # fmt: skip
