@@ -143,7 +143,8 @@ def _continuity_memory(kind, deriv, dim, n, m, h, d_over_h, cont_t, rs, xs, orde
         cont_t[i] = scale * _wc_sum(kind, deriv, dim, i, si, xs, rs, bx, brho, nbr, nbr_n, h, d_over_h)
 
 
-# each pass compiled for numba's threads and as a serial twin (twins.py); the stepper
-# calls the pair that matches its own compilation
+# each pass compiled for numba's threads and as a serial twin (twins.py, with the
+# parallel bodies' error model); the stepper calls the one that matches its own
+# compilation
 continuity_density, continuity_density_serial = compile_twins(_continuity_density)
 continuity_memory, continuity_memory_serial = compile_twins(_continuity_memory)

@@ -806,6 +806,8 @@ def make_stepper(spec: StepperSpec, parallel: bool = True):
     # dispatcher's hash differs from one process to the next.)
     serial = renamed_serial(advance, {"continuity_density": continuity_density_serial,
                                       "continuity_memory": continuity_memory_serial})  # fmt: skip
+    # (numba's default error model here, unlike the continuity twins: with
+    # error_model="numpy" this loop ran 15-25 % slower on one thread, A/B measured)
     return njit(cache=True, fastmath=False, nogil=True)(serial)
 
 

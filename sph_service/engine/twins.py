@@ -31,7 +31,17 @@ def renamed_serial(func, serial_globals=None):
     return twin
 
 
+#: the serial twin's compile flags beyond the caller's: numba compiles the body of a
+#: parallel loop with error_model="numpy" (no zero-division checks, IEEE inf/nan
+#: instead; numba/parfors/parfor_lowering.py), so the twins of the continuity passes
+#: do too: the same arithmetic, and as fast as the parallel bodies on one thread
+#: (benchmarks/vs_pysph.py, continuity: 1.61 M particle-steps/s against 1.37-1.41 M
+#: with the default error model). The stepper's own twin keeps the default
+#: (stepper.make_stepper: faster there)
+SERIAL_FLAGS = {"error_model": "numpy"}
+
+
 def compile_twins(func, **flags):
     """(parallel, serial) numba compilations of ``func``, both cached."""
     return (njit(cache=True, parallel=True, **flags)(func),
-            njit(cache=True, **flags)(renamed_serial(func)))  # fmt: skip
+            njit(cache=True, **SERIAL_FLAGS, **flags)(renamed_serial(func)))  # fmt: skip
