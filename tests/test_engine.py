@@ -38,7 +38,7 @@ WIDE = dict(geometry__layers=4, geometry__per_layer=5, geometry__jitter=0.15, ge
         ("paper_collapse", dict(geometry__layers=4, geometry__per_layer=5, geometry__jitter=0.15,
                                 geometry__channel_length=0.2, kernel__derivative="analytic")),
         # one jostled layer on the bottom row: the fit through grains at nearly one
-        # height, whose slope is scaled down (stepper.BOTTOM_FIT_SPREAD)
+        # height, whose slope is scaled down (bottom.BOTTOM_FIT_SPREAD)
         ("paper_collapse", dict(geometry__layers=1, geometry__per_layer=5, geometry__jitter=0.15,
                                 geometry__channel_length=0.2)),
         ("column_1d", dict(geometry__layers=8, geometry__jitter=0.2)),
@@ -289,7 +289,7 @@ def test_jostled_single_layer_on_the_floor_gains_little_energy(per_layer):
     """The bottom row's extrapolated pressure is not derived from a potential, so it can
     feed energy in (MODEL.md); a fit through grains at nearly one height used to do so
     without bound: kinetic energy x50-80 in 3 s, 0.4-1.1 J created. With the slope scaled
-    down there (stepper.BOTTOM_FIT_SPREAD) it stays within 1.6 x its initial value
+    down there (bottom.BOTTOM_FIT_SPREAD) it stays within 1.6 x its initial value
     (measured over 6 s; 0.03 J created): bound 3 x over 3 s."""
     sim = jostled_layer("paper_collapse", per_layer)
     ke0, ke_max = sim.energy()["kinetic"], 0.0

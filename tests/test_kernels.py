@@ -139,7 +139,7 @@ def test_derivative_over_q_times_q_is_the_derivative(kind, dim):
 @pytest.mark.parametrize("kind", [k for k, v in K.KERNELS.items() if K.SUPPORT[v] > 1.0])
 @pytest.mark.parametrize("dim", [1, 2, 3])
 def test_wide_kernels_have_zero_gradient_at_the_origin(kind, dim):
-    """The engine's wide-kernel path (stepper.pair_kernels) gives a coincident pair
+    """The engine's wide-kernel path (pairs.pair_kernels) gives a coincident pair
     grad W = (dW/dr)/r x_ij = 0 with no direction: that needs f'(0) = 0 and a finite
     f'(q)/q at q = 0."""
     kk = K.KERNELS[kind]

@@ -14,6 +14,7 @@ import math
 import numpy as np
 
 from . import stepper as st
+from .bottom import BOTTOM_FIT_SPREAD
 from .continuity import CONTINUITY
 from .eos import density_from_pressure, pressure_reference
 from .kernels import SUPPORT, SUPPORT_TOL, kernel_df, kernel_f
@@ -125,7 +126,7 @@ def bottom_pressure_reference(x, p, bottom, d, window):
         n = len(sel)
         if n >= 2 and ys.var() > 1e-12 * d * d:
             slope = np.cov(ys, ps, bias=True)[0, 1] / ys.var()
-            slope *= min(1.0, ys.var() / (st.BOTTOM_FIT_SPREAD * d) ** 2)  # well-conditioned (stepper.py)
+            slope *= min(1.0, ys.var() / (BOTTOM_FIT_SPREAD * d) ** 2)  # well-conditioned (bottom.py)
             val = ps.mean() - slope * ys.mean()
         else:
             val = ps.mean()

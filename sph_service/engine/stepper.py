@@ -59,9 +59,11 @@ from .continuity import (
     continuity_memory,
     continuity_memory_serial,
 )
+from .bottom import extrapolate_bottom_pressure
 from .eos import density_from_pressure, pressure
-from .kernels import SUPPORT, SUPPORT_TOL, kernel_df, kernel_df_over_q, kernel_f, kernel_f_q2
-from .neighbours import PAD, build_cell_list, cell_index, dist2, sort_into_cells
+from .kernels import SUPPORT, SUPPORT_TOL, kernel_df, kernel_f_q2
+from .neighbours import PAD, build_cell_list, cell_index, sort_into_cells
+from .pairs import friction_pair, list_boundary, list_grains, pair_kernels, sum_w_boundary, sum_w_grains
 from .twins import renamed_serial
 
 # --- params[] layout (all SI units) -------------------------------------------------
@@ -140,19 +142,25 @@ class StepperSpec:
     density: int = 0  # continuity.SUMMATION (10) or continuity.CONTINUITY
 
 
+def wide_kernel(spec: StepperSpec) -> bool:
+    """Whether the scene's kernel reaches beyond h (support R > 1: cubic spline,
+    Wendland C2, Lucy, Mueller at their usual scales)."""
+    return SUPPORT[spec.kernel] > 1.0
+
+
 def cell_reach(spec: StepperSpec) -> int:
     """Cells of side H / reach and a (2 reach + 1)^D stencil (neighbours.Grid): 2 for
     wide kernels (support beyond h: in 2D about 42 candidates per grain instead of
     60 for ~20 neighbours), 1 for the compact ones (R = 1: ~10 candidates for 6-8
     neighbours, where 5^D cells would double the ranges walked for little gain)."""
-    return 2 if SUPPORT[spec.kernel] > 1.0 else 1
+    return 2 if wide_kernel(spec) else 1
 
 
 def stores_pair_gradients(spec: StepperSpec) -> bool:
     """Whether the stepper keeps each listed pair's (dW/dr)/r for the force pass
     (``nbr_f``, the shape of the neighbour list): wide kernels (support beyond h)
     without friction."""
-    return spec.pressure and SUPPORT[spec.kernel] > 1.0 and not spec.friction
+    return spec.pressure and wide_kernel(spec) and not spec.friction
 
 
 @functools.lru_cache(maxsize=None)
@@ -811,84 +819,6 @@ def make_stepper(spec: StepperSpec, parallel: bool = True):
     return njit(cache=True, fastmath=False, nogil=True)(serial)
 
 
-#: spread of the grains' heights [d] (standard deviation) from which the bottom
-#: particles' pressure fit uses its slope in full (extrapolate_bottom_pressure)
-BOTTOM_FIT_SPREAD = 0.25
-
-
-@njit(cache=True)
-def extrapolate_bottom_pressure(x, p, order, s_lo, s_hi, b_origin, b_count, d, y_b, window, bin_acc, bp, n_fixed):
-    """Pressure of the fixed bottom particles: a linear fit p(y) over the grains above.
-
-    For each bottom particle, the grains within 0.75 d of it along every horizontal axis
-    and 0 < y - y_b <= ``window`` above it (about two hexagonal layers) give a least
-    squares line p = a + b (y - y_b); the bottom particle takes a (the line at its own
-    height), cut at 0. With grains at one height only it takes their mean; with none, 0.
-    The slope is used in full only when the grains' heights spread over at least
-    BOTTOM_FIT_SPREAD d (standard deviation); below, it is scaled by var(y) /
-    (BOTTOM_FIT_SPREAD d)^2, so that the line goes continuously over to the mean. A
-    fit through grains at nearly one height (a single layer, jostled) is ill-conditioned
-    -- its slope cov(y, p) / var(y) extrapolated over ~d amplifies any pressure
-    difference without bound -- and fed energy into grains on the floor for ever
-    (docs/collapse.md). Lattice columns (spread 0.41 d) are unaffected.
-    Bottom particles lie on a regular lattice of spacing d starting at ``b_origin``.
-    The grains looked at are order[s_lo:s_hi] (a range of the cell list that holds
-    every grain of the window).
-    """
-    dim = x.shape[1]
-    vert = dim - 1
-    for b in range(n_fixed):
-        for q in range(5):
-            bin_acc[b, q] = 0.0
-    for s in range(s_lo, s_hi):
-        i = order[s]
-        yi = x[i, vert] - y_b
-        if yi <= 0.0 or yi > window:
-            continue
-        # the (up to 2 per axis) bottom particles within 0.75 d horizontally
-        lo0 = 0
-        hi0 = 0
-        lo1 = 0
-        hi1 = 0
-        if dim >= 2:
-            f = (x[i, 0] - b_origin[0]) / d
-            lo0 = max(0, int(math.ceil(f - 0.75)))
-            hi0 = min(b_count[0] - 1, int(math.floor(f + 0.75)))
-        if dim == 3:
-            f = (x[i, 1] - b_origin[1]) / d
-            lo1 = max(0, int(math.ceil(f - 0.75)))
-            hi1 = min(b_count[1] - 1, int(math.floor(f + 0.75)))
-        for b0 in range(lo0, hi0 + 1):
-            for b1 in range(lo1, hi1 + 1):
-                b = b0 + b1 * (b_count[0] if dim == 3 else 1)
-                if b >= n_fixed:
-                    continue
-                bin_acc[b, 0] += 1.0
-                bin_acc[b, 1] += yi
-                bin_acc[b, 2] += yi * yi
-                bin_acc[b, 3] += p[i]
-                bin_acc[b, 4] += yi * p[i]
-    for b in range(n_fixed):
-        nn = bin_acc[b, 0]
-        if nn == 0.0:
-            bp[b] = 0.0
-            continue
-        sy = bin_acc[b, 1]
-        syy = bin_acc[b, 2]
-        sp = bin_acc[b, 3]
-        syp = bin_acc[b, 4]
-        den = nn * syy - sy * sy  # nn^2 var(y)
-        if nn >= 2.0 and den > 1e-12 * d * d * nn * nn:
-            slope = (nn * syp - sy * sp) / den
-            full = BOTTOM_FIT_SPREAD * BOTTOM_FIT_SPREAD * d * d * nn * nn
-            if den < full:
-                slope *= den / full
-            val = (sp - slope * sy) / nn
-        else:
-            val = sp / nn
-        bp[b] = val if val > 0.0 else 0.0
-
-
 @njit(cache=True)
 def vertical_cell(y, origin, inv_cell, shape, vert):
     """Cell coordinate along the vertical axis of height ``y``, clamped as in cell_index."""
@@ -906,102 +836,6 @@ def max_speed2(v, n):
             s2 += v[i, k] * v[i, k]
         vmax2 = max(vmax2, s2)
     return vmax2
-
-
-@njit(cache=True)
-def sum_w_grains(kind, dim, xi0, xi1, xi2, xs, lo, hi, H2, inv_h2, row, cnt, s_w):
-    """Density pass over the cell-ordered grains lo..hi-1: s_w + sum sigma_D f(q),
-    and each one within the support appended to ``row`` (which has room for all).
-
-    Branch-free: about a third of the candidates are outside the support, at random.
-    Returns (s_w, cnt).
-    """
-    for s in range(lo, hi):
-        r2 = dist2(dim, xi0, xi1, xi2, xs, s)
-        inside = r2 <= H2
-        w = kernel_f_q2(kind, dim, r2 * inv_h2)
-        s_w += w if inside else 0.0
-        row[cnt] = s
-        cnt += inside
-    return s_w, cnt
-
-
-@njit(cache=True, inline="always")
-def list_grains(dim, xi0, xi1, xi2, xs, lo, hi, H2, row, frow, cnt):
-    """Append the cell-ordered grains lo..hi-1 within the support to ``row``, with their
-    r^2 in ``frow`` (branch-free: both are written for every candidate, the count grows
-    only for those inside; the rows have room for all). Returns the new count."""
-    for s in range(lo, hi):
-        r2 = dist2(dim, xi0, xi1, xi2, xs, s)
-        row[cnt] = s
-        frow[cnt] = r2
-        cnt += r2 <= H2
-    return cnt
-
-
-@njit(cache=True, inline="always")
-def list_boundary(dim, xi0, xi1, xi2, bx, border, lo, hi, H2, row, frow, cnt):
-    """:func:`list_grains` over boundary particles border[lo:hi], appended as -1 - j."""
-    for sb in range(lo, hi):
-        j = border[sb]
-        r2 = dist2(dim, xi0, xi1, xi2, bx, j)
-        row[cnt] = -1 - j
-        frow[cnt] = r2
-        cnt += r2 <= H2
-    return cnt
-
-
-@njit(cache=True, inline="always")
-def pair_kernels(kind, deriv, dim, frow, cnt, inv_h, d_over_h, inv_hd2, s_w):
-    """Over one grain's listed pairs, frow[:cnt] = r^2 on entry: s_w + sum sigma_D f(q)
-    (the density sum (10) without 1/h^D), and frow[k] is overwritten with the pair's
-    (dW/dr) / r = sigma_D f'(q) / q / h^(D+2) [1/m^(D+2)] (``inv_hd2`` = 1/h^(D+2)).
-    Returns s_w.
-
-    Branch-free, coincident pairs included: the wide kernels (Wendland C2, the cubic
-    spline) have f'(0) = 0 and a finite f'(q)/q at q = 0, so grad W = (dW/dr)/r x_ij
-    is 0 at r = 0 and a coincident pair needs no direction (test_kernels checks this
-    for every kernel of support beyond h).
-    """
-    for k in range(cnt):
-        q = math.sqrt(frow[k]) * inv_h
-        s_w += kernel_f(kind, dim, q)
-        frow[k] = kernel_df_over_q(kind, deriv, dim, q, d_over_h) * inv_hd2
-    return s_w
-
-
-@njit(cache=True)
-def sum_w_boundary(kind, dim, xi0, xi1, xi2, bx, border, lo, hi, H2, inv_h2, row, cnt, s_w):
-    """:func:`sum_w_grains` over boundary particles border[lo:hi], appended as -1 - j."""
-    for sb in range(lo, hi):
-        j = border[sb]
-        r2 = dist2(dim, xi0, xi1, xi2, bx, j)
-        inside = r2 <= H2
-        w = kernel_f_q2(kind, dim, r2 * inv_h2)
-        s_w += w if inside else 0.0
-        row[cnt] = -1 - j
-        cnt += inside
-    return s_w, cnt
-
-
-@njit(cache=True, inline="always")
-def friction_pair(mu_p, a_n, u0, u1, u2, e0, e1, e2, u_slip, guard_dt):
-    """Regularised Coulomb friction on grain i of a pair (module docstring) [m/s^2].
-
-    ``a_n`` = |pressure acceleration of the pair| [m/s^2], (u0, u1, u2) = u_i - u_j
-    [m/s], (e0, e1, e2) the unit pair direction, ``u_slip`` [m/s], ``guard_dt`` [s].
-    """
-    un = u0 * e0 + u1 * e1 + u2 * e2
-    t0 = u0 - un * e0
-    t1 = u1 - un * e1
-    t2 = u2 - un * e2
-    ut = math.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
-    lim = mu_p * a_n
-    reg = max(ut, u_slip, lim * guard_dt)
-    if reg <= 0.0:
-        return 0.0, 0.0, 0.0
-    cf = -lim / reg
-    return cf * t0, cf * t1, cf * t2
 
 
 @njit(cache=True, inline="always")
