@@ -343,9 +343,10 @@ def test_rolling_torque_against_a_bottom_particle_uses_the_two_disc_radius():
     A grain resting in a dip of the bottom row (two contacts, 30 deg from the vertical)
     spun at 1000 rad/s saturates both rolling springs in one step (k_r w dt >> M_m), so
     its torque is the plastic limit mu_r R_r (F_n1 + F_n2) with F_n1 + F_n2 = m g / cos 30
-    (its weight carried by the two pressure pair forces). Bound 2 %: the pair forces of
-    the settled grain carry its weight to ~1e-3 (Pi_ij is zero at rest, the spin does not
-    change F_n); the wall's radius would read +100 %."""
+    (its weight carried by the two pressure pair forces). Measured +0.40 % (2026-12-18;
+    the settled grain's pair forces carry its weight to that, Pi_ij is zero at rest, the
+    spin does not change F_n); bound 1 %, 2.5x; the wall's radius would read +100 %. In
+    the dip: measured 0.013 d from the lattice height, bound 0.02 d."""
     import tomllib
 
     from sph_service.assembly import build_simulation
@@ -370,7 +371,7 @@ def test_rolling_torque_against_a_bottom_particle_uses_the_two_disc_radius():
     mu_r = sim.params[st.P_MU_R]
     expect = mu_r * 0.25 * d * m * G / math.cos(math.radians(30.0))
     got = -inertia * float(sim.alpha[0, 0])
-    assert abs(got / expect - 1.0) < 0.02, got / expect
+    assert abs(got / expect - 1.0) < 0.01, got / expect
 
 
 def test_late_motion_single_grain_hops_on_the_bottom_row():
@@ -378,7 +379,9 @@ def test_late_motion_single_grain_hops_on_the_bottom_row():
     a grain sent rolling at 0.5 m/s along the bottom row (glass set, e = 0.97) leaves
     its dip and rises above the height of a grain on top of one bottom particle (d, the
     bump: hopping, not rolling over it); with e = 0.5 the same grain is at rest (speed
-    < 1 mm/s) within 0.8 s, short of the flat floor's rolling distance 3 v0^2/(4 mu_r g)."""
+    < 1 mm/s) within 0.8 s, short of the flat floor's rolling distance 3 v0^2/(4 mu_r g).
+    (Measured 1e-18 m/s at 0.8 s: 1 mm/s is what "at rest" means here, a criterion, not a
+    tolerance on that value.)"""
     from sph_service.contact.late_motion import single_grain
 
     hop = single_grain(0.5, duration=0.4)

@@ -218,7 +218,8 @@ def test_drop_restitution_is_step_converged_and_gravity_only_lowers_it():
     1e-3, measured 3.5e-4, against the 2 % tolerances it checks), the bottom particle
     (m_eff = m) and the mirror ghost (m/2, closing at 2 v) give the same e without gravity
     at the same m_eff v_rel^2, i.e. the same overlap (bottom at sqrt(2) x the mirror's
-    speed; round-off), and gravity during the contact lowers e, less at a faster impact."""
+    speed; round-off: measured 5e-15 relative, bound 1e-9 for two different step sequences
+    on another platform), and gravity during the contact lowers e, less at a faster impact."""
     from sph_service.engine.effects.dashpot_calibration import drop_restitution
 
     e = 0.3

@@ -163,13 +163,15 @@ def test_a_single_layer_on_the_bottom_row_neither_gains_nor_loses():
     """The bottom row's force is not derived from a potential, but a layer bouncing and
     sliding on it creates no energy beyond the step error: measured -1.1e-7 N m g d at
     C_u = 0.2, -1.3e-8 at 0.1, -1.5e-9 at 0.05 (a factor 8.6 per halving: the error of
-    the step, falling faster than dt^2 here), against a kinetic energy of 0.156 N m g d.
-    Bounds: 1e-5 N m g d at C_u = 0.2 (margin 90) and a fall by more than 3 from C_u =
-    0.2 to 0.1 (benchmarks/hydrostatic_energy.py, docs/hydrostatic.md)."""
+    the step, falling faster than dt^2 here), against a kinetic energy of 0.156 N m g d;
+    re-measured 2026-12-18: -5.4e-8 at 0.2, -6.2e-9 at 0.1 (the value follows the bottom
+    row's force details). Bounds: 2e-7 N m g d at C_u = 0.2 (about 4x the latest, under 2x
+    the first) and a fall by more than 3 from C_u = 0.2 to 0.1 (benchmarks/hydrostatic_energy.py,
+    docs/hydrostatic.md)."""
     u1, ke = single_layer(0.2)
     u2, _ = single_layer(0.1)
     assert ke > 0.1  # it slides
-    assert abs(u1) < 1e-5
+    assert abs(u1) < 2e-7
     assert abs(u1) > 3.0 * abs(u2)
 
 
@@ -181,8 +183,9 @@ def test_the_bottom_rows_excess_work_is_booked():
     row and damped (mu = 0.5), 0.05 s: the fit across two layers does work along a path
     that does not close, -1.8e-3 N m g d here, while the budget closes to 7.8e-6 N m g d
     at C_u = 0.2 (0.44 % of the booked work; 8.9e-7 at C_u = 0.1: the step error, a
-    factor 8.8 per halving). Bound: 2 % of the booked work (margin 4.5). Without the
-    booking the whole booked work (100 % of it) would be unaccounted."""
+    factor 8.8 per halving; re-measured 2026-12-18: 9.5e-6, 0.51 %). Bound: 1.5 % of
+    the booked work (about 3x). Without the booking the whole booked work (100 % of it)
+    would be unaccounted."""
     sim = build_simulation(on_the_bottom_row(0.2, layers=2, per_layer=5, mu=0.5))
     sim.x[:, 1] *= 1.02
     sim.initialise()
@@ -191,7 +194,7 @@ def test_the_bottom_rows_excess_work_is_booked():
     e = sim.energy()
     assert e["work_dissipation"] < -0.01 * scale  # it fell and was damped
     assert e["work_bottom_excess"] < -1e-3 * scale
-    assert abs(e["unaccounted"]) < 2e-2 * abs(e["work_bottom_excess"])
+    assert abs(e["unaccounted"]) < 1.5e-2 * abs(e["work_bottom_excess"])
 
 
 @pytest.mark.parametrize("continuity", [False, True])
@@ -199,7 +202,8 @@ def test_bottom_excess_matches_reference(continuity):
     """The compiled share (effects/bottom_particles.bottom_excess) against its plain
     reference (O(N^2), every grain-bottom pair) on jittered grains above a bottom row,
     densities and pressures random within 3 % of rho0: to round-off (1e-12 of the
-    largest share)."""
+    largest share; measured 1.9e-16 of it: the bound leaves room for another platform's
+    summation order and fused multiply-adds in the compiled code)."""
     from sph_service.engine.effects.bottom_particles import bottom_excess
     from sph_service.engine.kernels import DERIVATIVES, KERNELS, SUPPORT_TOL
     from sph_service.testing.reference import bottom_excess_reference
@@ -247,7 +251,8 @@ def test_pair_form_residual_power_on_two_grains():
     (kernels.kernel_df, to 1e-12); equal densities give no residual (the pair form is then
     the gradient: (P_i + P_j)/rho^2 = P_i/rho^2 + P_j/rho^2); two grains by hand: grain 0
     moving at 1 m/s towards grain 1 at r = h/2, power m a_0 . u_0 with
-    a_0 = -m [(P_0 + P_1)/(rho_0 rho_1) - P_0/rho_0^2 - P_1/rho_1^2] (dW/dr)(r) (x_0 - x_1)/r."""
+    a_0 = -m [(P_0 + P_1)/(rho_0 rho_1) - P_0/rho_0^2 - P_1/rho_1^2] (dW/dr)(r) (x_0 - x_1)/r.
+    Round-off bounds: measured 0 (the same float operations) against 1e-12 / 1e-15."""
     from sph_service.engine.kernels import COMPOSITE, DERIV_ANALYTIC, kernel_df
 
     mod = _energy_benchmark()
@@ -276,13 +281,14 @@ def test_removing_the_gate_books_its_ghosts_share_of_the_internal_energy():
     analytic derivative, gate removed at 0.06 s:
 
     * the booking equals its plain reference (testing.budget_reference, the state after
-      the step: to 1e-9, round-off of a difference of internal energies) and the
+      the step: to 1e-9, round-off of a difference of internal energies; measured 0, and
+      pytest's absolute 1e-12 J/m is the tighter here, 1e-8 of it) and the
       benchmark's independent estimate from the state before the step
-      (hydrostatic_energy.gate_ghost_energy: to 2 %, the ghosts' W at the positions
-      before the drift);
-    * ``unaccounted`` changes over that step by less than 2 % of it (without the booking:
-      by all of it; measured 1.5e-4 of it in the paper's column, the kinetic energy the
-      step's forces gave);
+      (hydrostatic_energy.gate_ghost_energy: measured 0.26 % (2026-12-18), the ghosts'
+      W at the positions before the drift; bound 0.75 %, about 3x);
+    * ``unaccounted`` changes over that step by less than 0.5 % of it (without the
+      booking: by all of it; measured 1.5e-3 of it here (2026-12-18) and 1.5e-4 in the
+      paper's column, the kinetic energy the step's forces gave; the bound about 3x);
     * it is booked once (the time in ``gate_removal_time``)."""
     from sph_service.engine import stepper as st
     from sph_service.engine.kernels import KERNELS
@@ -307,9 +313,9 @@ def test_removing_the_gate_books_its_ghosts_share_of_the_internal_energy():
                                         float(sim.walls[g, st.W_POS]), float(sim.walls[g, st.W_YLOW]),
                                         float(prm[st.P_RHO0]), float(prm[st.P_C]), float(prm[st.P_GAMMA]))  # fmt: skip
     assert e["work_gate_removal"] == pytest.approx(ref, rel=1e-9)
-    assert e["work_gate_removal"] == pytest.approx(-held, rel=0.02)
+    assert e["work_gate_removal"] == pytest.approx(-held, rel=7.5e-3)
     assert e["gate_removal_time"] == sim.time
-    assert abs(e["unaccounted"] - before["unaccounted"]) < 0.02 * held
+    assert abs(e["unaccounted"] - before["unaccounted"]) < 5e-3 * held
     sim.advance_to(sim.time + 0.01)
     assert sim.energy()["work_gate_removal"] == e["work_gate_removal"]
 
@@ -319,7 +325,9 @@ def test_pair_form_excess_matches_reference(serial):
     """The compiled share (effects/pressure.pair_form_excess, its parallel compilation and
     the serial twin) against its plain reference (testing.budget_reference, O(N^2), the
     unfactored form) on 18 jittered grains, densities random within 3 % of rho0: to
-    round-off (1e-12 of the largest share); equal densities give none."""
+    round-off (1e-12 of the largest share; measured 1.4e-14 of it, a difference of
+    nearly equal pressure terms; the bound leaves room for another platform's summation
+    order); equal densities give none."""
     from sph_service.engine.effects.pressure import pair_form_excess, pair_form_excess_serial
     from sph_service.engine.kernels import DERIVATIVES, KERNELS, SUPPORT_TOL
     from sph_service.testing.budget_reference import pair_form_excess_reference
@@ -396,7 +404,8 @@ def test_wall_sites_work_matches_reference(continuity):
     """The compiled share ``a_sites`` (effects/mirror_walls.wall_sites_work) after 60 steps
     of the paper's column jittered by 0.3 d (so the densities and pressures differ from
     grain to grain and the sites' grains move), neighbour skin 0.2 d, against its plain
-    reference from the placement rule (above): to round-off, 1e-12 of the largest share."""
+    reference from the placement rule (above): to round-off, 1e-12 of the largest share
+    (measured 3e-16 of it; room for another platform's summation order)."""
     from sph_service.testing.reference import wall_sites_work_reference
     from tests._scenes import sim_of
 
@@ -440,7 +449,8 @@ def test_the_wall_sites_work_is_booked(density):
     (sites_piston) the booked work is -0.27 J/m and the budget closes to 6.1e-5 J/m
     (continuity) / 5.5e-5 (summation) at C_u = 0.02, 4.7e-5 / 4.3e-5 of the work of
     dissipation, falling by 3.8 / 4.1 from C_u = 0.04 (the leapfrog's dt^2); measured,
-    load 3.6-3.8. Bounds: the module's TOL = 1e-3 of the work of dissipation (margin 20)
+    load 3.6-3.8. Bounds: the module's TOL = 1e-3 of the work of dissipation (margin 20:
+    the issue's bound for every budget here, not a fit to this scene)
     and a fall by 3 to 5 per halving (as test_unaccounted_is_the_step_error). Without the
     booking the whole -0.27 J/m (200 x the bound) would stay unaccounted."""
     coarse, fine = sites_piston(0.04, density), sites_piston(0.02, density)

@@ -42,10 +42,13 @@ def run_contact(scene, t_end=T_END):
 #: (f_t.v_t dt + the change of the stored energy), not from the kicks' mean velocities:
 #: their difference is part of ``unaccounted``: measured at C_u = 0.02, 1.0e-2 of the
 #: tangential work, 7.7e-3 of tangential + rolling, 1.5e-3 of the dashpot's (and 7e-5 of E0
-#: with the contact terms off). The stored spring energy (``contact_spring``, a potential
+#: with the contact terms off; re-measured 2026-12-18: 1.006e-2, 7.7e-3, 1.49e-3). The
+#: bound is 2x the largest (the tangential law's); the dashpot's test has its own, 5e-3
+#: (3.4x its 1.5e-3). The stored spring energy (``contact_spring``, a potential
 #: term of the total) is below this resolution here (0.24 J of 58 J at 2 ms, against a
 #: 0.27 J booking error): no test of its own yet
 CONTACT_TOL = 2e-2
+DASHPOT_TOL = 5e-3
 
 
 def test_budget_closes_with_tangential_springs():
@@ -61,11 +64,13 @@ def test_budget_closes_with_rolling_resistance():
     sim, e0, e = run_contact(contact_budget_scene(mu_f=0.5, mu_r=0.3))
     assert e["work_rolling"] < -1e-3 * e0["total"]
     assert abs(e["unaccounted"]) < CONTACT_TOL * abs(e["work_tangential"] + e["work_rolling"])
-    assert abs(e["unaccounted"]) < 0.5 * abs(e["work_rolling"])
+    # measured 4.9e-2 (the tangential law's booking error, above, against the smaller
+    # rolling work); without the rolling booking it would be 1.0 of it
+    assert abs(e["unaccounted"]) < 0.15 * abs(e["work_rolling"])
 
 
 def test_budget_closes_with_the_dashpot():
     sim, e0, e = run_contact(contact_budget_scene(e=0.5))
     assert e["work_dashpot"] < -0.05 * e0["total"]
     assert e["work_tangential"] == 0.0 and e["work_rolling"] == 0.0
-    assert abs(e["unaccounted"]) < CONTACT_TOL * abs(e["work_dashpot"])
+    assert abs(e["unaccounted"]) < DASHPOT_TOL * abs(e["work_dashpot"])

@@ -35,7 +35,11 @@ def test_skin_run_equals_per_step_run_to_round_off():
     rho: 4.5e-13 kg/m^2), x within 2e-17 m up to step 400, then growing about 10x every
     250 steps to 7e-11 m (7e-10 of the positions) at step 2000. A pair missing from the
     list for one step would change u by ~1e-3 of its value at once. Bounds: 10 ulp of u
-    and rho over the first 20 steps, 1e-14 relative in x at step 400, 1e-8 at 2000."""
+    and rho over the first 20 steps (re-measured 2026-12-18: 1 ulp of u, rho equal; a sum
+    of ~10 neighbour terms in another order may differ by up to ~10 ulp), 1e-14 relative
+    in x at step 400 (measured 1.9e-16, 1.5 ulp: the growth sets in about there, so this
+    value moves by orders with the round-off of another platform), 1e-8 at 2000 (measured
+    5.2e-10: amplified by the flow, it varies with platform and threads)."""
     ref, skin = flow_sim(0.0), flow_sim(0.2)
     x0 = ref.x.copy()  # (in id order before any step)
     for n in (1, 2, 5, 10, 20, 400, STEPS):
@@ -57,7 +61,8 @@ def test_skin_run_equals_per_step_run_to_round_off():
 
 def test_rebuild_is_triggered_by_half_the_skin():
     """A grain moved by hand 0.4 skin keeps the list (forces equal a fresh list's to
-    round-off, 1e-12 relative: a different summation order); moved 0.6 skin (more than
+    round-off, 1e-12 relative: a different summation order; measured 1.3e-16 of the
+    largest force, room for another platform's order); moved 0.6 skin (more than
     skin / 2) it is rebuilt. A wall moved by 0.3 skin (twice that is more than skin / 2)
     rebuilds it too."""
     sim = flow_sim(0.2)
@@ -89,7 +94,8 @@ def test_skin_is_validated():
 def test_state_without_the_list_loads_with_a_new_list(tmp_path):
     """A version-4 state file (before the list was state) restores, and the run goes on
     with a list built at its next step: the same flow to round-off (bound as above at
-    ~100 steps: 1e-14 relative in x)."""
+    ~100 steps: 1e-14 relative in x; measured 0 (2026-12-18), the bound allows a rebuilt
+    list that sums the pairs in another order)."""
     from sph_service.engine.simulation import LIST_STATE
 
     a = flow_sim(0.2)
