@@ -46,7 +46,7 @@ def test_paper_hydrostatic_is_the_collapse_column():
     hb = h.bottom[h.bottom[:, 0] <= reach]
     cb = c.bottom[c.bottom[:, 0] <= reach]
     assert hb.shape[0] == 11 and np.array_equal(hb, cb)
-    assert hb[-1, 0] == pytest.approx(10.5 * D, abs=1e-12)  # the 11th, on the wall line
+    assert hb[-1, 0] == pytest.approx(10.5 * D, abs=1e-12)  # the 11th, on the wall line (round-off; measured 0)
     hw = column_walls(by_id(h, h.x), h.current_walls(), D)
     cw = column_walls(by_id(c, c.x), c.current_walls(), D)
     assert hw == cw and hw[0] == pytest.approx((0.0, 10.5 * D), abs=1e-12)
@@ -56,7 +56,7 @@ def test_settled_pressures_equal_the_collapse_column(reports):
     """The check on both scenes (same protocol; the check keeps the collapse's gate closed).
     Tolerance 1e-9 rho0 g d: the grains see the same pair terms in the same order (the
     scenes differ only in boundary particles no grain reaches and in the domain), so the
-    expected difference is zero; 1e-9 leaves room for round-off only. The artefact this
+    expected difference is zero (measured 0, 2026-12-18); 1e-9 leaves room for round-off only. The artefact this
     guards against (a missing bottom particle under the wall grain) moved its pressure by
     43 %, i.e. ~1e4 rho0 g d... far outside."""
     a = np.asarray(reports["paper_hydrostatic"]["grains"]["p_mean"])
@@ -68,7 +68,8 @@ def test_settled_pressures_equal_the_collapse_column(reports):
 
 def test_collapse_column_before_the_gate_opens():
     """paper_collapse under its own protocol (relaxation until the gate opens at 0.6 s) at
-    t = 0.2 s, against paper_hydrostatic at the same time: the same pressures (tolerance as above)."""
+    t = 0.2 s, against paper_hydrostatic at the same time: the same pressures (tolerance as
+    above; measured 0)."""
     sims = [build_simulation(load_scene(n)) for n in ("paper_hydrostatic", "paper_collapse")]
     for s in sims:
         s.advance_to(0.2)
@@ -237,7 +238,10 @@ def test_top_centres_bounds_of_a_static_lattice_column():
     pressures alternate P_0 + 2j and 2j + 2 - P_0, so (in rho0 g L) the axis error at depth 1
     is |1 - P_0| and at depth 2 P_0 / 2: smallest maximum 1/3 at P_0 = 2/3; the field error
     alternates P_0 (6 layers) and 1 - P_0 (5 layers): smallest rms sqrt(30/121) at P_0 = 5/11,
-    over H = 10 layers. A calibration error delta can only lower both bounds."""
+    over H = 10 layers. A calibration error delta can only lower both bounds. (The lattice
+    field is exact, measured 0; the two minima come from scipy's LP / least-squares solvers,
+    measured 1.3e-12 and 2e-13 from the closed forms: 1e-9 leaves room for another solver
+    version's termination.)"""
     import importlib.util
     from pathlib import Path
 

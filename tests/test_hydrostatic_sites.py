@@ -69,7 +69,7 @@ def test_wall_sites_complete_the_hexagonal_neighbourhood_of_the_wall_grains():
     near_wall = (np.abs(x[:, 0]) <= 1.25 * D) | (np.abs(x[:, 0] - 10.5 * D) <= 1.25 * D)
     c_plain, _ = lattice_neighbours(plain)
     c_sites, closest = lattice_neighbours(sites)
-    assert x[9] == pytest.approx([10 * D, L], abs=1e-12)
+    assert x[9] == pytest.approx([10 * D, L], abs=1e-12)  # round-off: measured 3e-17 m
     assert c_plain[9] == 5  # the site (10.5 d, 2 L) above it on the wall line is empty
     # the grains one spacing from a wall (their ghost beyond the support) lack one lattice
     # neighbour each side of the site column: all the wall grains below the top layer miss some
@@ -182,7 +182,8 @@ def test_with_wall_sites_the_corner_grain_balances_like_an_interior_grain():
     """docs/hydrostatic.md, "Wall sites", the derivation: in a linear hydrostatic field P(y)
     = rho0 g (y_s - y) on the lattice, the pair pushes on the corner grain 9 (x = 10 d,
     layer 0) sum to those on an interior grain of its layer (grain 4, x = 5 d) with the
-    wall sites (to round-off, 1e-9 of P(0)); without them they differ by exactly the missing
+    wall sites (to round-off, 1e-9 of P(0); measured 1.2e-14 of it: room for another
+    platform's summation order); without them they differ by exactly the missing
     pair's push (P_9 + P_19)(1/2, sqrt 3 / 2): up and into the wall, the push that lifts
     grain 9 off its bottom particles (f = 0.55 of the time instead of 1)."""
     y_s = 11.5 * L
