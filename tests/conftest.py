@@ -26,6 +26,19 @@ tests bring a new one: ``SPH_TEST_STRUCTURES=FILE pytest ...`` writes FILE (JSON
 every structure this process compiled, with the test that first asked for it and
 the seconds that test took (subprocesses -- services, dask workers, FMU hosts --
 are not counted).
+
+Tolerances (issue 14): a numeric bound is set against what the test measures on this
+code. A bound within 2x the measured value needs no word; a wider one states in the test
+(its docstring or a comment) the measured value and why the margin: the bound is the
+issue's target or a physical criterion (not a fit to this scene); the flow is chaotic
+(after a gate the trajectory follows round-off, the thread count and the platform); or
+it is round-off room: a compiled kernel against its plain reference, or the same sums in
+another order, measured ~1e-16..1e-14 relative against 1e-12..1e-9, so that another CPU's
+fused multiply-adds or a rebuilt list's order cannot fail it. ``pytest.approx()`` with
+its default (1e-6 relative, 1e-12 absolute) on a closed form or on a value recomputed
+through the same few float operations is such a round-off bound (measured 0 to 1e-15).
+Wait timeouts, counts and wall-clock guards on a shared machine are not tolerances in
+this sense.
 """
 
 import os
