@@ -28,7 +28,8 @@ CASES = [(kind, deriv) for kind in K.KERNELS for deriv in ("analytic", "composit
 @pytest.mark.parametrize("k", [1.0, 1.3])
 def test_wc_is_the_kernel_of_the_chosen_derivative(kind, deriv, dim, k):
     """W_c(q) = -int_q^R dW/dq' dq' (closed form against Gauss-Legendre quadrature of
-    kernel_df, 1e-12), and W_c = W where dW/dr is W's own derivative."""
+    kernel_df, 1e-12), and W_c = W where dW/dr is W's own derivative (round-off: measured
+    1.3e-15 and 0, 2026-12-18; room for the quadrature's own round-off on another platform)."""
     kk, dv = K.KERNELS[kind], K.DERIVATIVES[deriv]
     R = K.SUPPORT[kk]
     for q in np.linspace(0.0, 1.1 * R, 23):
@@ -45,7 +46,7 @@ def test_composite_wc_closed_form_at_h_equal_d():
     b = K.COMPOSITE_B[1]
     q = np.linspace(0.0, 1.0, 11)
     got = np.array([kernel_wc.py_func(K.COMPOSITE, K.DERIV_COMPOSITE, 2, x, 1.0) for x in q])
-    np.testing.assert_allclose(got, 0.75 * b * (1 - q) * (2 - q), rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(got, 0.75 * b * (1 - q) * (2 - q), rtol=1e-13, atol=1e-15)  # round-off: measured 2e-16
     near = 0.97
     w = K.kernel_f.py_func(K.COMPOSITE, 2, near)
     ratio = kernel_wc.py_func(K.COMPOSITE, K.DERIV_COMPOSITE, 2, near, 1.0) / w
@@ -91,15 +92,18 @@ def test_steps_match_reference_with_pairs_crossing_the_support(deriv, kernel):
         d_new = np.linalg.norm(x[:, None] - x[None], axis=-1) <= H
         crossings += int((d_old != d_new).sum())
         sim.advance_to(1e3, max_steps=1)
+        # round-off against the reference (another summation order): measured 5e-16 (rho),
+        # 0 (x), 5e-16 of the largest a (2026-12-18; a's bound was 1e-8 until then)
         np.testing.assert_allclose(by_id(sim.ids, sim.rho), by_id(ids0, rho), rtol=1e-12)
         np.testing.assert_allclose(by_id(sim.ids, sim.x), by_id(ids0, x), rtol=1e-13)
-        np.testing.assert_allclose(by_id(sim.ids, sim.a), by_id(ids0, a), rtol=1e-8, atol=1e-8 * np.abs(a).max())
+        np.testing.assert_allclose(by_id(sim.ids, sim.a), by_id(ids0, a), rtol=1e-12, atol=1e-12 * np.abs(a).max())
     assert crossings > 20
 
 
 def test_vanishing_ghosts_book_their_old_share():
     """The gate removed within the step: the grains beside it lose their ghosts'
-    W_c(r_old) share, as the reference computes with the walls before and after."""
+    W_c(r_old) share, as the reference computes with the walls before and after (to
+    round-off, 1e-12: measured 3e-16)."""
     sim = _collapse(gate__open_time=0.0)
     sim.x[:] *= 1 - 0.03
     sim.x[:, 0] += 0.006  # the right column of grains within H/2 of the gate: ghosts in reach
@@ -119,7 +123,8 @@ def test_vanishing_ghosts_book_their_old_share():
 def test_density_is_state_reordered_with_the_grains_and_restored(tmp_path):
     """The density and the old sum T travel with the grains: after the grains' memory
     order is shuffled, the step that re-sorts them into cell order (every 16th) still
-    matches the reference, and a saved state continues bit for bit."""
+    matches the reference (to round-off, 1e-12: measured 1.7e-16), and a saved state
+    continues bit for bit."""
     sim = _collapse(gate__open_time=0.01)
     rng = np.random.default_rng(5)
     sim.initialise()

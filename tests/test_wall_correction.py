@@ -48,7 +48,8 @@ def neighbour_lists(x, bx, H):
                                                ("composite", 6, "walls"), ("composite", 7, "both")])
 def test_corrected_pressure_matches_reference(kernel, seed, adami):
     """Compiled (numba) vs plain reference on random inputs: to round-off (1e-9 relative
-    to the largest acceleration; the two invert M differently). The composite kernel
+    to the largest acceleration; the two invert M differently, so the room is for a
+    badly conditioned M on other inputs; measured 1.3e-15, 2026-12-18). The composite kernel
     runs the path with its own root; Wendland C2 (support 2h) the same path here (the
     stepper's stored (dW/dr)/r path is covered by the stepper test below). ``adami``:
     the bottom row (all 8 boundary particles here) takes its pressure per pair;
@@ -88,7 +89,8 @@ def test_linear_pressure_gradient_is_exact():
     """The corrected gradient is exact for a linear field (its defining property, Bonet &
     Lok 1999): P = P0 + k . x on a jittered set at constant rho gives
     a_i = -(k + 2 P_i R_i) / rho, R_i = sum_j V_j grad W_ij, for every grain that is
-    corrected: checked against that closed form to 1e-9 (round-off)."""
+    corrected: checked against that closed form to 1e-9 (round-off of the inversion of M;
+    measured 3e-14 relative, 2026-12-18)."""
     x, rho, _, _, _, _ = random_set(5, n=49, nb=0)
     rho = np.full(len(x), RHO0)
     k = np.array([300.0, -2000.0])  # Pa/m
@@ -126,9 +128,10 @@ def test_budget_books_the_correction_work():
     derivative, density by continuity: the corrected force is not conservative, and its
     booked work (``work_wall_correction``, measured +7.7e-4 J/m) closes the budget.
     Measured at C_u = 0.02: |unaccounted| = 8.4e-6 J/m = 1.1 % of that work and 6.6e-5 of
-    the work of dissipation (the step error; 2.5e-5 at C_u = 0.04); bounds 5 % and 1e-3
-    (margins 4.5 and 15). Removing the booking leaves the whole correction work
-    unaccounted and fails the first bound."""
+    the work of dissipation (the step error; 2.5e-5 at C_u = 0.04; the same on
+    2026-12-18); bounds 3 % (2.7x; 5 % until 2026-12-18) and 1e-3 (15x: the issue's bound
+    for every budget, tests/test_energy_budget.py). Removing the booking leaves the whole
+    correction work unaccounted and fails the first bound."""
     from sph_service.assembly import build_simulation
     from sph_service.scene import load_scene
 
@@ -146,5 +149,5 @@ def test_budget_books_the_correction_work():
     sim.advance_to(0.005)
     e = sim.energy()
     assert e["work_wall_correction"] > 2e-4  # J/m: the correction did work
-    assert abs(e["unaccounted"]) < 0.05 * abs(e["work_wall_correction"])
+    assert abs(e["unaccounted"]) < 0.03 * abs(e["work_wall_correction"])
     assert abs(e["unaccounted"]) < 1e-3 * abs(e["work_dissipation"])
