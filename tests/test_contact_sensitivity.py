@@ -21,6 +21,7 @@ def test_snapshot_of_a_hand_built_deposit_and_one_far_grain():
     v = np.zeros_like(x)
     v[5, 0] = 1.0
     s = snapshot(x, v, None, 2.0, 0.0, 1.0, L_i=2.0, H_i=2.0, threshold=0.5)
+    # closed forms: pytest.approx's default is round-off room (tests/conftest.py); measured 0 (2026-12-18)
     assert s["front"] == pytest.approx((3.0 - 2.0) / 2.0)  # deposit front edge 2.5 + d/2
     assert s["wall_height"] == pytest.approx((1.5 + 0.5) / 2.0)  # top edge in the first bin, over H_i
     assert s["farthest_over_front"] == pytest.approx(((7.0 - 2.0) / 2.0) / 0.5)
@@ -60,6 +61,7 @@ def _doc():
 def test_reduce_takes_seed_statistics_shifts_from_base_and_the_rods_scaling():
     doc = _doc()
     base, e05 = doc["aggregates"]  # CASES order: base first
+    # closed forms: pytest.approx's default is round-off room (tests/conftest.py); measured 0 to 3e-17 (2026-12-18)
     assert (base["case"], e05["case"]) == ("base", "e_0.5")
     f6 = base["marks"]["6"]["front"]
     assert f6["mean"] == pytest.approx(1.1) and f6["n"] == 2

@@ -51,13 +51,14 @@ def test_rods_statement_says_where_the_fit_holds():
     assert not edge["in_range"]  # the fit is stated for 0.65 < a: the edge itself is outside
     assert inside["in_range"] and inside["height_over_H_i"] is None and inside["note"] == ""
     assert upper["in_range"] and upper["fit"].startswith("3.80 a^0.73")
-    # the value below the range is the lower branch extrapolated, as before
+    # the value below the range is the lower branch extrapolated, as before (round-off: measured 0)
     assert float(runout_2d_rods(0.5)) == pytest.approx(3.25 * 0.5**0.96, rel=1e-12)
 
 
 def test_summary_marks_out_of_range_comparisons_and_judges_the_height_instead():
     doc = _summary()
     by = {(v, g["a_nominal"]): g for v, gs in doc["aggregates"].items() for g in gs}
+    # the rel bounds below are round-off room on closed forms: measured 0 to 1.4e-16 (2026-12-18)
     for v in ("contact", "friction"):
         lo, hi = by[(v, 0.5)], by[(v, 1.0)]
         assert lo["scaling"]["rods_in_range"] is False and hi["scaling"]["rods_in_range"] is True

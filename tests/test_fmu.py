@@ -118,7 +118,8 @@ def test_fmu_validates_with_units_and_state_capability(fmu):
 def test_fmu_collapse_equals_a_direct_engine_run(collapse_runs):
     """fmpy drives the paper's collapse with the gate opened at SETTLE; the direct run
     makes the same engine calls (advance to each communication point; at SETTLE remove
-    the gate and re-evaluate forces): the outputs agree to round-off."""
+    the gate and re-evaluate forces): the outputs agree to round-off (rtol 1e-12; measured
+    bit for bit, 2026-12-18: the room is for another platform's FMU host)."""
     fmu_out = collapse_runs[0.001]
     assert fmu_out["time"][-1] == pytest.approx(STOP)
     scene = load_scene(SCENE, {"gate.open_time": 100.0, "relaxation.until": SETTLE})
@@ -153,7 +154,11 @@ def test_fmu_outputs_independent_of_the_communication_step(collapse_runs):
     5.9e-3 d), height 0.1 d (0.013 d), runout and deposit front 0.5 d (0.11 d; single
     grains at the front), kinetic energy 0.03 (0.010). These leave 3-40x because the
     flow is chaotic: a change in round-off (another CPU, numba or numpy) changes these
-    differences by their own size, as a 1e-12 m displacement of one grain does."""
+    differences by their own size, as a 1e-12 m displacement of one grain does.
+    Re-measured 2026-12-18 (after the neighbour list kept across steps, another summation
+    order): settled 1.7e-5 d and 1.2e-6; centre of mass 6.1e-3 and 4.6e-3 d, height
+    0.018 d, runout and front 0.21 d, kinetic energy 0.029: so its bound is now 0.1
+    (3.4x; it was 0.03, 1.02x the new value)."""
     fine, coarse = collapse_runs[0.001], collapse_runs[0.02]
     common = np.intersect1d(np.round(fine["time"], 9), np.round(coarse["time"], 9))
     assert len(common) == round(STOP / 0.02) + 1
@@ -168,7 +173,7 @@ def test_fmu_outputs_independent_of_the_communication_step(collapse_runs):
         assert diff.max() < tol, name
     diff = np.abs(f["kinetic_energy"] - c["kinetic_energy"]) / scale
     assert diff[settled].max() < 1e-5  # measured 1.2e-6 (2.9e-7 before the list kept across steps)
-    assert diff.max() < 0.03
+    assert diff.max() < 0.1
     assert c["runout"][-1] > c["runout"][0] + 0.5 * D
 
 

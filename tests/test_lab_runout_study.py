@@ -32,7 +32,8 @@ def test_lab_rows_are_the_lab_series_scenes():
     _, text, num = lab.scene_toml("contact", 0.5, 1, 40)
     got, want = A.collapse_scene(by["lab_a0.5"], A.FULL), load_scene(tomllib.loads(text))
     assert got.model_dump() == want.model_dump()
-    assert got.end_time == pytest.approx(num["gate_time"] + 6.0 * num["tau"], rel=1e-3)  # the TOML's 4 digits
+    # the TOML writes 4 digits: rounding up to 5e-4 relative; measured 1.8e-5 (2026-12-18)
+    assert got.end_time == pytest.approx(num["gate_time"] + 6.0 * num["tau"], rel=1e-3)
     small = A.collapse_scene(by["lab_small"], A.FULL)
     for name, cu in (("lab_small_cu_0.1", 0.1), ("lab_small_reference", 0.05)):
         other = A.collapse_scene(by[name], A.FULL)
@@ -54,7 +55,7 @@ def test_lab_rows_run_and_report_runout_against_the_scaling(tmp_path, client):
         assert r["status"] == "ok" and r["collapse_status"] == "done", r
         a = r["aspect_ratio"]
         assert 0.65 < a < 1.5 and r["n_particles"] == 120
-        front = (r["runout_front"] - r["initial_runout"]) / r["initial_runout"]
+        front = (r["runout_front"] - r["initial_runout"]) / r["initial_runout"]  # (round-off below: measured 0)
         assert r["runout_vs_rods"] == pytest.approx(front / (3.25 * a**0.96) - 1.0, rel=1e-12, abs=1e-12)
         assert r["runout_vs_lube"] == pytest.approx(front / (1.2 * a) - 1.0, rel=1e-12, abs=1e-12)
         assert r["collapse_cpu_s"] > 0 and r["collapse_particle_steps_per_cpu_s"] > 0

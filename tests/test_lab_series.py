@@ -60,7 +60,9 @@ def test_normalised_numbers_of_a_hand_built_final_state(tmp_path):
     0.4 s, at rest from 1.5 s. Every number of the row follows from the construction:
     deposit front = right edge of the last lattice column, farthest = 1 m + d/2, H_inf =
     6 d, rest after the gate = 1.1 s / sqrt(H_i / g), the flank's angle 30 deg within the
-    lattice's steps (tops quantised by d over a flank of about 10 d: 2 deg)."""
+    lattice's steps (tops quantised by d over a flank of about 10 d: 2 deg, the estimate;
+    measured -0.46 deg). The rel=1e-12 / abs=1e-4 bounds are round-off room on closed
+    forms: measured 0 to 1.4e-16 (2026-12-18)."""
     from sph_service.runner import collapse_metrics
     from sph_service.scene import load_scene
     from sph_service.study.collapse import lab_row
@@ -123,7 +125,7 @@ def test_a_tiny_lab_column_through_the_sweep(tmp_path):
             Client(cl) as client:  # fmt: skip
         run = run_sweep(sw, cases, tmp_path / "out", "T", client=client, progress=False)
     assert [r["status"] for r in run.rows] == ["done", "done"]
-    for c, r in zip(cases, run.rows):
+    for c, r in zip(cases, run.rows):  # rel bounds here and below: round-off room, measured 0 (2026-12-18)
         L_i, H_i = r["initial_runout"], r["initial_height"]
         assert r["normalised_runout_front"] == pytest.approx((r["runout_front"] - L_i) / L_i, rel=1e-12)
         assert r["normalised_runout_farthest"] == pytest.approx((r["runout_farthest"] - L_i) / L_i, rel=1e-12)
@@ -156,7 +158,8 @@ def test_a_tiny_lab_column_through_the_sweep(tmp_path):
 def test_kinetic_split_of_a_hand_built_state():
     """engine.metrics.kinetic_split: three touching grains (the deposit) and one grain
     5 d away: the energies are m |v|^2/2 + I omega^2/2 summed per group (exact), the
-    outside share their ratio, the deposit's rms speed sqrt(mean |v|^2)."""
+    outside share their ratio, the deposit's rms speed sqrt(mean |v|^2). (Round-off
+    bounds: measured 0 to 3e-17 relative, 2026-12-18.)"""
     from sph_service.engine import metrics as mx
 
     d, m, inertia = 0.016, 0.6656, 0.6656 * 0.016**2 / 8.0
