@@ -44,7 +44,7 @@ def diverge(sim, grain_id, message):
         sim.advance_to(t0 + 100 * dt)
     err = exc.value
     assert err.step == s0 + 1, "caught in the first step"
-    assert err.time == pytest.approx(t0 + dt, rel=1e-12)
+    assert err.time == pytest.approx(t0 + dt, rel=1e-12)  # round-off (t0 + dt summed once): measured 0
     assert err.particle == grain_id
     assert message in str(err) and f"grain {grain_id}" in str(err) and f"step {s0 + 1}" in str(err)
     assert sim.step == s0 + 1 and sim.time == pytest.approx(t0 + dt, rel=1e-12)

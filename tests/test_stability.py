@@ -51,6 +51,8 @@ def test_tall_column_settles(deriv):
     check_sane(sim)
     h0 = layers * np.sqrt(3) / 2 * 0.016
     assert sim.x[:, 1].max() > 0.8 * h0  # it stands, not collapsed or exploded
+    # measured (CI size, 2026-12-18): 2.3e-4 / 1.2e-4 N m g d per grain (analytic /
+    # composite); 1e-2 is the criterion "settled, not shaking apart", not a fit
     assert sim.energy()["kinetic"] < 1e-2 * sim.n * sim.params[st.P_MASS] * 9.81 * 0.016
 
 
@@ -74,10 +76,15 @@ def test_no_dissipation_at_all(deriv, density):
     check_sane(sim)
     e = sim.energy()
     assert e["work_dissipation"] == 0.0
-    # created energy / |E0|, measured: summation analytic +1.9 %, composite +9 %;
-    # continuity analytic +3.8 %, composite +2.9 % (the bottom row is not conservative).
-    # Bounds: analytic 5 % (summation) and 10 % (continuity); composite 100 % and 10 %.
-    bound = {("analytic", "summation"): 0.05, ("composite", "summation"): 1.0}.get((deriv, density), 0.1)
+    # created energy / |E0|, measured before the bottom row's excess work was booked
+    # (work_bottom_excess; the bottom row is not conservative): summation analytic +1.9 %,
+    # composite +9 %; continuity analytic +3.8 %, composite +2.9 %. With it booked
+    # (2026-12-18, 2 threads): summation analytic +1.5e-5, composite +4.7 %; continuity
+    # analytic +5.4e-5, composite +0.32 % (the composite derivative creates energy,
+    # docs/model.md finding 2). Bounds about 10x these (4x for composite + summation):
+    # the flow after the gate is chaotic, so these follow round-off, threads and platform.
+    bound = {("analytic", "summation"): 2e-4, ("analytic", "continuity"): 5e-4, ("composite", "summation"): 0.2,
+             ("composite", "continuity"): 0.03}[deriv, density]  # fmt: skip
     assert e["unaccounted"] < bound * abs(sim.energy0["total"])
 
 
@@ -94,10 +101,12 @@ def test_coincident_grains_and_grain_on_wall(deriv, density):
 @pytest.mark.parametrize("deriv", DERIVS)
 def test_overlapping_compressed_packing_expands_without_exploding(deriv, density):
     """A 10 x 10 patch compressed 20 %: stored energy ~ c^2 (0.44)^2/2 per kg; speeds stay
-    below the speed that energy could give, sqrt(2 E / M), times a margin of 2.
+    below the speed that energy could give, sqrt(2 E / M), times a margin of 2 (the
+    criterion; the composite + summation case had 6 until 2026-12-18).
     Measured vmax / sqrt(2 E / M): 1.46 / 1.12 (summation, analytic / composite), 1.48 /
-    1.35 (continuity). With continuity the energy is kept: measured dE/E0 -0.4 % and
-    -0.35 %, bound 2 % (summation: +1.6 % analytic, -35 % composite)."""
+    1.35 (continuity; the same on 2026-12-18). With continuity the energy is kept:
+    measured dE/E0 -0.44 % and -0.35 % (analytic / composite), bound 1 % (2.3x; 2 % until
+    2026-12-18) (summation: +1.6 % analytic, -35 % composite)."""
     sim = cluster(derivative=deriv, n=10, compression=0.2, jitter=0.0, box=30.0, integrator={"density": density})
     sim.initialise()
     e0 = sim.energy()["total"]
@@ -105,10 +114,9 @@ def test_overlapping_compressed_packing_expands_without_exploding(deriv, density
     check_sane(sim)
     vmax = np.sqrt((sim.v**2).sum(1)).max()
     v_energy = np.sqrt(2 * e0 / (sim.n * sim.params[st.P_MASS]))
-    limit = 2.0 if deriv == "analytic" or density == "continuity" else 6.0
-    assert vmax < limit * v_energy
+    assert vmax < 2.0 * v_energy
     if density == "continuity":
-        assert abs(sim.energy()["total"] - e0) < 0.02 * e0
+        assert abs(sim.energy()["total"] - e0) < 0.01 * e0
 
 
 @pytest.mark.parametrize("density", DENSITIES)
@@ -135,7 +143,10 @@ def test_high_speed_impact_on_wall(deriv):
 #: CI size (2 x 10^4 steps) and the full size (10^5). Measured maxima: analytic +
 #: summation 0.058 / 0.10 (the bottom row's extrapolated pressure feeds energy in);
 #: composite + summation 0.56 / 2.2, still growing (docs/model.md finding 3); continuity
-#: 0.020 / 0.033 (composite) and 0.052 / 0.064 (analytic), bounded.
+#: 0.020 / 0.033 (composite) and 0.052 / 0.064 (analytic), bounded. Re-measured at the CI
+#: size (2026-12-18): 0.050, 0.63, 0.029, 0.056; the bounds leave 2-3.5x: the motion
+#: they bound grows from ~1e-9 N m g d (round-off amplified), so its maximum varies with
+#: platform and threads.
 LONG_RUN_BOUND = {("analytic", "summation"): (0.1, 0.25), ("composite", "summation"): (1.0, 4.0),
                   ("composite", "continuity"): (0.1, 0.1), ("analytic", "continuity"): (0.15, 0.15)}  # fmt: skip
 
