@@ -111,7 +111,7 @@ def test_budget_closes_with_a_moving_wall():
 def test_engine_books_the_work_of_a_moving_wall():
     """The engine books the piston's work (``work_walls``, effects/mirror_walls.py): it
     equals the work computed here from the boundary forces (both trapezoids over the
-    same steps: to round-off, 1e-9 relative), and the budget closes with it. Removing
+    same steps: to round-off, 1e-9 relative; measured 2e-15), and the budget closes with it. Removing
     the booking leaves the piston's work (> 1 J/m, 1000 times the tolerance) unaccounted."""
     sim, e0, e, w_wall = piston_run()
     assert e["work_walls"] == pytest.approx(w_wall, rel=1e-9)

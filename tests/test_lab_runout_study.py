@@ -32,8 +32,9 @@ def test_lab_rows_are_the_lab_series_scenes():
     _, text, num = lab.scene_toml("contact", 0.5, 1, 40)
     got, want = A.collapse_scene(by["lab_a0.5"], A.FULL), load_scene(tomllib.loads(text))
     assert got.model_dump() == want.model_dump()
-    # the TOML writes 4 digits: rounding up to 5e-4 relative; measured 1.8e-5 (2026-12-18)
-    assert got.end_time == pytest.approx(num["gate_time"] + 6.0 * num["tau"], rel=1e-3)
+    # the TOML writes end_time to 4 decimals (lab_scenes, "%.4f"): off by at most 5e-5 s;
+    # measured 2.8e-5 s (2026-12-18; the bound was 1e-3 relative, 1.6e-3 s, until then)
+    assert got.end_time == pytest.approx(num["gate_time"] + 6.0 * num["tau"], abs=5e-5)
     small = A.collapse_scene(by["lab_small"], A.FULL)
     for name, cu in (("lab_small_cu_0.1", 0.1), ("lab_small_reference", 0.05)):
         other = A.collapse_scene(by[name], A.FULL)

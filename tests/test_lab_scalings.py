@@ -12,6 +12,7 @@ from sph_service.contact.domain_check import domain_top_problem, required_domain
 from sph_service.scene.loading import load_scene
 
 
+# the closed forms below: pytest.approx's default is round-off room (tests/conftest.py), measured 0 to 9e-16
 def test_lube_2005():
     assert ls.runout_lube_2005(1.0) == pytest.approx(1.2)
     assert ls.runout_lube_2005(2.0) == pytest.approx(2.4)
@@ -97,7 +98,9 @@ def test_domain_check_refuses_a_lab_scale_almost_elastic_column_below_the_energy
 
 def test_lab_scenes_load_and_keep_their_grains_inside(tmp_path):
     """Generated paper/friction scenes validate, have L_i >= 40 grains, the aspect ratio
-    asked within half a layer, eq. 25's c_s, and pass the domain-top check."""
+    asked within half a layer, eq. 25's c_s, and pass the domain-top check. c_s and the
+    end time are written to 4 decimals (lab_scenes, "%.4f"): off by at most 5e-5 (measured
+    1.6e-5 m/s and 2.8e-5 s, 2026-12-18; the bounds were 1e-4 relative until then)."""
     from sph_service.contact import lab_scenes as lab
     from sph_service.engine.kernels import required_sound_speed
 
@@ -107,9 +110,9 @@ def test_lab_scenes_load_and_keep_their_grains_inside(tmp_path):
             scene = load_scene(tomllib.loads(text))
             assert scene.name == name and scene.geometry.per_layer == 40 and scene.geometry.seed == 2
             assert abs(num["a"] - a) <= 0.5 * lab.SQRT3_2 * lab.D / num["L_i"]
-            assert scene.material.sound_speed == pytest.approx(required_sound_speed(num["layers"], lab.D, 9.81), rel=1e-4)
+            assert scene.material.sound_speed == pytest.approx(required_sound_speed(num["layers"], lab.D, 9.81), abs=5e-5)
             assert domain_top_problem(scene) is None
-            assert scene.end_time == pytest.approx(num["gate_time"] + 6 * math.sqrt(num["H_i"] / 9.81), rel=1e-4)
+            assert scene.end_time == pytest.approx(num["gate_time"] + 6 * math.sqrt(num["H_i"] / 9.81), abs=5e-5)
     name, text, _ = lab.scene_toml("contact", 1.0, 1, 40)
     assert "[contact]" in text and '"rotation"' in text
     with pytest.raises(ValueError, match="variant"):
