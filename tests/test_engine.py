@@ -49,7 +49,10 @@ WIDE = dict(geometry__layers=4, geometry__per_layer=5, geometry__jitter=0.15, ge
     ],
 )
 def test_forces_match_reference(name, overrides):
-    """Density, pressure and acceleration equal the O(N^2) reference (round-off)."""
+    """Density, pressure and acceleration equal the O(N^2) reference (round-off: measured
+    6e-16, 1.7e-13 and 1.5e-13 relative over the six scenes, 2026-12-18, against 1e-12 and
+    1e-9: room for another platform's summation order and for pressures that are small
+    differences rho - rho0)."""
     sim = sim_of(name, **overrides)
     randomise(sim)
     x0 = sim.x.copy()
@@ -72,7 +75,8 @@ def test_one_step_matches_reference():
     sim.advance_to(1.0, max_steps=1)
     assert sim.step == 1
     assert sim.time == pytest.approx(dt, rel=1e-15)
-    # compare in grain-id order (the engine reorders grains in memory)
+    # compare in grain-id order (the engine reorders grains in memory); round-off: measured
+    # 0 (x), 1.1e-14 (v), 3.4e-16 (rho) relative, 2026-12-18
     np.testing.assert_allclose(by_id(sim, sim.x), by_id_ref(ids0, x), rtol=1e-13)
     np.testing.assert_allclose(by_id(sim, sim.v), by_id_ref(ids0, v), rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(by_id(sim, sim.rho), by_id_ref(ids0, rho), rtol=1e-12)
@@ -85,7 +89,8 @@ def by_id_ref(ids, arr):
 
 
 def test_momentum_conserved_isolated_cluster():
-    """Pairwise antisymmetric forces: total momentum constant to round-off."""
+    """Pairwise antisymmetric forces: total momentum constant to round-off (measured
+    8.8e-17 of the scale after 500 steps, 2026-12-18; bound 1e-12)."""
     sim = cluster(effects=("pressure", "dissipation"), compression=0.05, jitter=0.1)
     randomise(sim, seed=1, speed=0.2)
     m = sim.params[st.P_MASS]
@@ -108,7 +113,7 @@ def test_wide_kernel_coincident_grains_match_reference():
     """Coincident grains with a wide kernel (the force pass takes dW/dr of a coincident
     pair from the density pass, not (dW/dr)/r): finite, and equal to the reference.
     Wendland's dW/dr is 0 at r = 0, so such a pair only separates through its
-    other neighbours."""
+    other neighbours. (Round-off: measured 3.4e-16 and 3.7e-13 relative, 2026-12-18.)"""
     sim = cluster(compression=0.03, jitter=0.0, derivative="analytic", geometry={"coincident_pairs": 2},
                   kernel={"kind": "wendland_c2", "smoothing_scale": 1.3})  # fmt: skip
     randomise(sim, seed=5)
@@ -148,7 +153,9 @@ def test_composite_derivative_creates_energy():
 def test_hexagonal_gradient_calibration_in_the_engine():
     """eq. (16)-(20) through the engine's own gradient sum: a linear pressure field
     P = rho0 g (Y - y) on a perfect hexagonal packing (contacts at r = d) gives, on
-    interior grains, a pressure acceleration of 3 w(1) g = 1.02314 g (Delta = 0.023)."""
+    interior grains, a pressure acceleration of 3 w(1) g = 1.02314 g (Delta = 0.023).
+    Measured: 8e-13 relative from 3 w(1) (round-off, bound 1e-9); the mean 1.0231389, so
+    1.1e-6 from the five-decimal 1.02314 (its rounding alone allows 5e-6; bound 1e-5)."""
     sim = cluster(compression=0.0, jitter=0.0, n=9)
     g, rho0 = 9.81, sim.params[st.P_RHO0]
     sim.params[st.P_FROZEN_DENSITY] = 1.0
@@ -250,7 +257,7 @@ def test_parallel_stepper_equals_its_serial_twin(density):
     assert serial.step == par.step > 100
     for k in ("x", "v", "rho", "p", "ids", "walls"):
         np.testing.assert_array_equal(getattr(serial, k), getattr(par, k))
-    np.testing.assert_allclose(serial.acc, par.acc, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(serial.acc, par.acc, rtol=1e-12, atol=1e-15)  # reductions' order: measured 2.3e-16
 
 
 SERIAL_RUN = """
@@ -361,7 +368,7 @@ def test_gate_lifted_at_speed_lets_grains_out_underneath():
     g = sim.meta.gate_index
     # lower edge at 0.2 m/s x 0.28 s = 0.056 m: the gate is still there, raised
     assert sim.walls[g, st.W_ACTIVE] == 1.0
-    assert sim.walls[g, st.W_YLOW] == pytest.approx(0.2 * 0.28, rel=1e-9)
+    assert sim.walls[g, st.W_YLOW] == pytest.approx(0.2 * 0.28, rel=1e-9)  # round-off: measured 2.5e-16
     out = sim.x[:, 0] > sim.walls[g, st.W_POS]
     assert 0 < out.sum() < sim.n  # some grains passed underneath, not all
 
@@ -369,7 +376,8 @@ def test_gate_lifted_at_speed_lets_grains_out_underneath():
 @pytest.mark.parametrize("gamma", [1.0, 2.0, 7.0, 7.5, 16.0, 17.0])
 def test_pressure_integer_gamma_equals_pow(gamma):
     """EOS (5) with an integer gamma takes repeated squaring instead of pow(): the same
-    pressure to round-off, compressed and (cut at 0) expanded."""
+    pressure to round-off, compressed and (cut at 0) expanded (measured 3.8e-15 relative
+    at gamma = 17, 2026-12-18: 16 multiplications against pow; bound 1e-13)."""
     from sph_service.engine.eos import pressure, pressure_reference
 
     rho0, c = 1000.0, 22.0
@@ -382,8 +390,9 @@ def test_pressure_integer_gamma_equals_pow(gamma):
 
 def test_restitution_of_a_grain_dropped_on_the_bottom_row():
     """Without dissipation the contact with the bottom row is conservative (analytic
-    derivative): the grain rebounds to its drop height, e = 1 (measured 1 + 3e-7; bound
-    1e-4, the time step's error). Dissipation mu removes energy at every bounce, more
+    derivative): the grain rebounds to its drop height, e = 1 (measured 1 + 3e-7; on
+    2026-12-18 |e - 1| up to 7.3e-7 over the three bounces: the time step's error; bound
+    2e-6, 1e-4 until then). Dissipation mu removes energy at every bounce, more
     the larger mu: e < 1 and decreasing (measured 0.994, 0.892, 0.612 for mu = 0.01,
     0.2, 1, independent of the drop height within 0.3 %; benchmarks/restitution.py)."""
     from sph_service.checks.restitution import restitution
@@ -391,5 +400,5 @@ def test_restitution_of_a_grain_dropped_on_the_bottom_row():
     e = {mu: restitution("paper_collapse", mu, overrides={"kernel.derivative": "analytic"})["e"]
          for mu in (0.0, 0.01, 0.2, 1.0)}
     assert all(len(v) == 3 for v in e.values())
-    assert max(abs(x - 1.0) for x in e[0.0]) < 1e-4
+    assert max(abs(x - 1.0) for x in e[0.0]) < 2e-6
     assert 1.0 > e[0.01][0] > e[0.2][0] > e[1.0][0] > 0.0
