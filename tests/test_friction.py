@@ -31,7 +31,9 @@ SMALL = dict(geometry__layers=4, geometry__per_layer=5, geometry__jitter=0.15, g
 @pytest.mark.parametrize("deriv", ["composite", "analytic"])
 def test_friction_forces_match_reference(deriv):
     """Compiled force pass with friction = the O(N^2) reference, with grain, ghost and
-    bottom-row pairs, a moving wall and sliding and sticking pairs (round-off)."""
+    bottom-row pairs, a moving wall and sliding and sticking pairs (round-off: measured
+    4e-16 and 3.7e-14 relative, 2026-12-18, against 1e-12 and 1e-9, the bounds of
+    tests/test_engine.py's reference comparisons)."""
     sim = friction_sim(deriv, **SMALL)
     rng = np.random.default_rng(3)
     sim.v[:] = rng.normal(0.0, 0.3, sim.v.shape)
@@ -76,10 +78,10 @@ def test_friction_pair_forces_antisymmetric_momentum_conserved():
     sim.initialise()
     scale = m * np.abs(sim.a_fric).sum()
     assert scale > 0.0
-    assert np.abs(m * sim.a_fric.sum(0)).max() < 1e-12 * scale  # sum of friction forces: zero
+    assert np.abs(m * sim.a_fric.sum(0)).max() < 1e-12 * scale  # sum of friction forces: zero (measured 1.3e-17)
     sim.advance_to(1.0, max_steps=400)
     assert sim.status[3] == sim.n_fixed  # no mirror ghost at the end (and none in reach of the bottom)
-    np.testing.assert_allclose(m * sim.v.sum(0), p0, atol=1e-12 * m * sim.n)
+    np.testing.assert_allclose(m * sim.v.sum(0), p0, atol=1e-12 * m * sim.n)  # round-off: measured 3.6e-4 of the bound
 
 
 def friction_power(sim, dt):

@@ -64,8 +64,8 @@ def test_composite_derivative_is_the_papers_formula(dim, k):
     q = r / h
     expect = -(9 * B / (4 * h ** (dim + 1))) * ((d / h) ** 2 + (4 / 3 - 2 * d / h) * q)
     got = K.dwdr_reference("composite", dim, r, h, derivative="composite", d=d)
-    np.testing.assert_allclose(got, expect, rtol=1e-13)
-    np.testing.assert_allclose(K.composite_dwdr(r, h, d, dim), expect, rtol=1e-13)
+    np.testing.assert_allclose(got, expect, rtol=1e-13)  # round-off: measured 2.2e-16 (2026-12-18)
+    np.testing.assert_allclose(K.composite_dwdr(r, h, d, dim), expect, rtol=1e-13)  # measured 0
 
 
 @pytest.mark.parametrize("kind", list(K.KERNELS))
@@ -82,7 +82,10 @@ def test_analytic_derivative_matches_finite_differences(kind, dim):
         s = {1: 2.0, 2: 10 / math.pi, 3: 15 / math.pi}[dim]
         q = r / h
         fd = -3 * s * (1 - q) ** 2 / h ** (dim + 1)
-    np.testing.assert_allclose(der, fd, rtol=1e-6, atol=1e-9 * np.abs(fd).max())
+    # measured 4.5e-10 relative (2026-12-18): the difference quotient's round-off, about
+    # eps |W| / dr = 1e-10 (its O(dr^2) truncation is 1e-12); the bound, 1e-8 (1e-6 until
+    # then), leaves room for another libm's last bits in W
+    np.testing.assert_allclose(der, fd, rtol=1e-8, atol=1e-9 * np.abs(fd).max())
 
 
 def test_composite_derivative_differs_from_analytic():
@@ -148,5 +151,7 @@ def test_wide_kernels_have_zero_gradient_at_the_origin(kind, dim):
     kk = K.KERNELS[kind]
     assert K.kernel_df.py_func(kk, 0, dim, 0.0, 1.0) == 0.0
     assert math.isfinite(K.kernel_df_over_q.py_func(kk, 0, dim, 0.0, 1.0))
+    # measured up to 1.5e-6 relative (2026-12-18): the first-order term of f'(q)/q at q = 1e-6
+    # (a kernel constant of order 1 times q); the bound 1e-5 is ten times q, for any kernel
     assert K.kernel_df_over_q.py_func(kk, 0, dim, 0.0, 1.0) == pytest.approx(
         K.kernel_df_over_q.py_func(kk, 0, dim, 1e-6, 1.0), rel=1e-5)
