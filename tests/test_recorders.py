@@ -56,7 +56,7 @@ def record(observer, info, n_frames=N_FRAMES, end=True):
 def assert_frames_equal(got: list[Frame], want: list[Frame], velocities=True):
     assert [f.step for f in got] == [f.step for f in want]
     for g, w in zip(got, want):
-        assert g.time == pytest.approx(w.time, abs=1e-9)
+        assert g.time == pytest.approx(w.time, abs=1e-9)  # MCAP's integer ns log time: its resolution; measured 0
         np.testing.assert_array_equal(g.positions, w.positions)
         assert g.positions.dtype == np.float32 and g.positions.shape == w.positions.shape
         np.testing.assert_array_equal(g.pressure, w.pressure)
@@ -124,6 +124,7 @@ def test_mcap_file_holds_every_message(tmp_path, dim):
         bottom = [e for u in updates for e in u.entities if e.id == "bottom"]
         assert len(bottom) == 1 and len(bottom[0].spheres) == len(info.bottom_positions)
         centres = np.array([[s.pose.position.x, s.pose.position.y, s.pose.position.z] for s in bottom[0].spheres])
+        # float32 room; measured 0
         np.testing.assert_allclose(centres[:, :dim], info.bottom_positions, rtol=0, atol=1e-6)
         assert all(s.size.x == pytest.approx(info.grain_diameter) for s in bottom[0].spheres)
         walls = [e for u in updates for e in u.entities if e.id == "walls"]
@@ -297,7 +298,7 @@ def test_rrd_colour_range_is_the_columns_hydrostatic_pressure(tmp_path):
     toml = "[material]\ndensity = 2600.0\ngrain_diameter = 0.01\n[gravity]\ng = [0.0, -9.81]\n"
     pos = np.array([[0.0, 0.005], [0.0, 0.105]], np.float32)
     ref = pressure_reference(toml, pos)
-    assert ref == pytest.approx(2600 * 9.81 * (0.1 + 0.01), rel=1e-6)  # rho0 |g| (H + d)
+    assert ref == pytest.approx(2600 * 9.81 * (0.1 + 0.01), rel=1e-6)  # rho0 |g| (H + d); float32 y: measured 2.9e-8
     assert pressure_reference("", pos) is None
     top, mid = pressure_colors(np.array([ref, 10 * ref]), ref), pressure_colors(np.array([ref / 2]), ref)
     assert (top[0] == top[1]).all() and not (mid[0] == top[0]).all()

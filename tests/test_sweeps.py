@@ -260,7 +260,9 @@ def test_repose_angle_of_a_synthetic_heap():
         x = (i + 0.5) * d
         h = H if x <= x0 else H - t * (x - x0)
         pts += [(x, (j + 0.5) * d) for j in range(max(int(h / d), 0))]
-    assert abs(repose_angle(np.array(pts), d) - 30.0) < 1.0
+    # measured 0.003 deg (2026-12-18): the heap is built, not simulated, so the fit is
+    # deterministic; bound 0.01 deg (1 deg until then)
+    assert abs(repose_angle(np.array(pts), d) - 30.0) < 0.01
 
 
 def test_the_same_cases_swept_into_another_folder_run_there(tmp_path, client):

@@ -201,6 +201,7 @@ def test_vtk_export_is_a_time_series_paraview_reads(tmp_path):
         mesh = meshio.read(out.series.parent / d.get("file"))
         np.testing.assert_allclose(mesh.points[:, :2], frame.positions, rtol=0, atol=0)
         assert (mesh.points[:, 2] == 0).all()
+        # float32 fields: rtol about two float32 ulp (measured 0, and 1.7e-8 for the speed computed from them)
         np.testing.assert_allclose(mesh.point_data["pressure"], frame.pressure, rtol=1e-7)
         np.testing.assert_allclose(mesh.point_data["density"], frame.density, rtol=1e-7)
         # |v| of (0.5 i, 0.5 i): 0.5 i sqrt 2
