@@ -281,8 +281,8 @@ def test_removing_the_gate_books_its_ghosts_share_of_the_internal_energy():
     analytic derivative, gate removed at 0.06 s:
 
     * the booking equals its plain reference (testing.budget_reference, the state after
-      the step: to 1e-9, round-off of a difference of internal energies; measured 0, and
-      pytest's absolute 1e-12 J/m is the tighter here, 1e-8 of it) and the
+      the step: to 1e-9, round-off of a difference of internal energies; measured 0;
+      pytest's default absolute 1e-12 J/m, 8e-9 of the value, is the one that applies) and the
       benchmark's independent estimate from the state before the step
       (hydrostatic_energy.gate_ghost_energy: measured 0.26 % (2026-12-18), the ghosts'
       W at the positions before the drift; bound 0.75 %, about 3x);
