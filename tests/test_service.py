@@ -172,6 +172,7 @@ def test_two_runs_at_once(svc):
     first_end = min(order.index((r, "done")) for r in (a, b))
     assert (a, "running") in order[:first_end] and (b, "running") in order[:first_end]
     ma, mb = (svc.client.results(r)["metrics"] for r in (a, b))
+    # the same scene twice: measured equal (2026-12-18); rel 1e-9 is room for round-off only
     assert ma["steps"] == mb["steps"] and ma["final_height"] == pytest.approx(mb["final_height"], rel=1e-9)
 
 
@@ -383,6 +384,8 @@ def test_hydrostatic_check(svc):
     finally:
         numba.set_num_threads(threads)
     assert set(got) == set(want) and got["n_particles"] == want["n_particles"] == 16
+    # the service's check against the same check in this process: measured equal (2026-12-18);
+    # the bounds are round-off room
     assert got["settled_at"] == pytest.approx(want["settled_at"])
     assert got["surfaces"]["top_centres"]["rms_rel_error"] == pytest.approx(
         want["surfaces"]["top_centres"]["rms_rel_error"], rel=1e-6)
