@@ -29,6 +29,7 @@ def test_runout_and_front_with_a_stray_grain():
     heap = hex_heap([6, 5, 4])  # rightmost grain of the deposit: layer 0 at x = 6 d
     stray = np.array([[20 * D, V]])  # 14 d beyond it: not part of the deposit
     x = np.vstack([heap, stray])
+    # closed forms: pytest.approx's default is round-off room (tests/conftest.py); measured 0
     assert mx.runout(x, D) == pytest.approx(20.5 * D)
     front, n = mx.deposit_front(x, D)
     assert front == pytest.approx(6.5 * D) and n == len(heap)
@@ -79,7 +80,8 @@ def test_surface_profile():
 
 def test_repose_angle_of_a_straight_flank():
     """One grain per bin on a line of slope -tan 30 deg (successive grains 1.155 d apart:
-    one connected chain), plus a stray grain that would flatten the fit: 30 deg exactly."""
+    one connected chain), plus a stray grain that would flatten the fit: 30 deg exactly
+    (to round-off: measured 7e-15 deg, 2026-12-18; bound 1e-9)."""
     s = math.tan(math.radians(30.0))
     x = np.array([[(i + 0.5) * D, 10 * D - i * D * s] for i in range(16)])
     assert mx.repose_angle(x, D) == pytest.approx(30.0, abs=1e-9)
