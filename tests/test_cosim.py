@@ -80,7 +80,7 @@ def test_gate_opening_releases_the_column_only_after_settling():
     partial.set("gate_opening", 0.25)
     partial.do_step(0.0, 0.001)
     gate = partial.sim.walls[partial.sim.meta.gate_index]
-    assert gate[st.W_ACTIVE] == 1.0 and gate[st.W_YLOW] == pytest.approx(0.25 * partial.sim.dom_hi[1])
+    assert gate[st.W_ACTIVE] == 1.0 and gate[st.W_YLOW] == pytest.approx(0.25 * partial.sim.dom_hi[1])  # measured 0
 
 
 def test_tilt_gravity_and_wall_inputs_take_effect():
@@ -119,7 +119,7 @@ def test_tilt_gravity_and_wall_inputs_take_effect():
     x_wall = float(piston.sim.walls[right, st.W_POS])
     piston.set("wall_velocity", -1.5)
     piston.do_step(0.0, 0.01)
-    assert piston.sim.walls[right, st.W_POS] == pytest.approx(x_wall - 0.015, abs=1e-12)
+    assert piston.sim.walls[right, st.W_POS] == pytest.approx(x_wall - 0.015, abs=1e-12)  # round-off: measured 7e-16 m
 
 
 def test_outputs_are_the_engines_own_metrics():
