@@ -75,7 +75,8 @@ def test_unknown_shipped_scene():
 
 
 def test_paper_column_geometry():
-    """110 grains; 11 layers 10 (sqrt3/2) d = 0.1386 m tall centre to centre."""
+    """110 grains; 11 layers 10 (sqrt3/2) d = 0.1386 m tall centre to centre (to round-off:
+    measured 2e-16 and 1e-15 relative, 2026-12-18)."""
     sim = build_simulation(load_scene("paper_collapse"))
     assert sim.n == 110
     y = sim.x[:, 1]
@@ -105,7 +106,7 @@ def test_collapse_metrics_of_resting_variant():
     assert m["runout_front"] > m["initial_runout"]
     assert m["runout_farthest"] >= m["runout_front"]
     assert 0 < m["final_height"] <= m["initial_height"] + 0.016
-    assert m["energy"]["kinetic"] < 1e-3
+    assert m["energy"]["kinetic"] < 1e-3  # J/m; measured 7e-5 (2026-12-18): "at rest", a criterion
 
 
 def test_hydrostatic_check_report(tmp_path):
