@@ -51,6 +51,7 @@ from __future__ import annotations
 import functools
 import math
 import time
+import types
 
 from numba import njit, prange
 
@@ -66,7 +67,8 @@ from sph_service.engine.effects.pressure import pair_form_excess, pair_form_exce
 from sph_service.engine.effects.registry import body_switches, body_terms
 from sph_service.engine.effects.relaxation import relaxation_factor
 from sph_service.engine.effects.wall_correction import correction_share
-from sph_service.engine.forces import grain_forces
+from sph_service.engine.forces import grain_forces  # a template: make_drivers binds hooks.pair_forces(spec)
+from sph_service.engine.hooks import pair_constants, pair_forces
 from sph_service.engine.integrate import book, kick_drift, kick_relax, kick_structure, max_speed2, store
 from sph_service.engine.kernels import SUPPORT_TOL
 from sph_service.engine.layout import ACC_RELAXATION, ACC_SLOTS, MAX_BOOKS, OK, WCORR_SLOTS, booked_shares
@@ -100,7 +102,7 @@ def make_drivers(spec, parallel: bool) -> dict:
     DIM, VERT = spec.dim, spec.dim - 1
     PRESSURE, WALLS, BOTTOM_ON, GATE = spec.pressure, spec.walls, spec.bottom, spec.gate
     BOUNDARY = spec.walls or spec.bottom
-    DISS, FRICTION, RELAX = spec.dissipation, spec.friction, spec.relaxation
+    RELAX = spec.relaxation
     VEL = S[5]
     CONT = st.stores_pair_wc(spec)
     BODY_ON = body_switches(spec)
@@ -213,23 +215,23 @@ def make_drivers(spec, parallel: bool) -> dict:
             brho[k] = rho[bsrc[k]]
             bp[k] = p[bsrc[k]]
 
+    GF, PAIR_KEY = pair_forces(spec)  # the stepper's composed force pass (engine/hooks.py)
+
     def d_forces(n, x, v, rho, p, ids, xs, vs, rs, irs, ps, bx, bv, brho, bp, bsrc, bwall, walls, order, dom_lo, dom_hi,
-                 near, near_n, nbr_f, consts, a, a_fric, a_diss, a_bnd, books, params, n_fixed, H, flag, rho_max):  # fmt: skip
+                 near, near_n, nbr_f, consts, a, a_fric, a_diss, a_bnd, books, params, n_fixed, H, flag, rho_max,
+                 pair_c):  # fmt: skip
         ENGINE  # noqa: B018 (the engine's digest, into the closure)
+        PAIR_KEY  # noqa: B018 (the composed force pass's key, into the closure)
         n_bad = 0
         for i in prange(n):
             if PRESSURE:
-                ai0, ai1, ai2, bi0, bi1, bi2, di0, di1, di2, fi0, fi1, fi2 = grain_forces(
+                ai0, ai1, ai2, bi0, bi1, bi2, t0, t1, t2 = grain_forces(
                     i, S, x, v, rho, p, ids, xs, vs, rs, irs, ps, bx, bv, brho, bp, bsrc, bwall, walls, order, dom_lo,
-                    dom_hi, near, near_n, nbr_f, consts,
+                    dom_hi, near, near_n, nbr_f, books, pair_c, consts,
                 )  # fmt: skip
             else:
-                ai0 = ai1 = ai2 = bi0 = bi1 = bi2 = di0 = di1 = di2 = fi0 = fi1 = fi2 = 0.0
-            store(a, i, DIM, ai0 + bi0 + di0 + fi0, ai1 + bi1 + di1 + fi1, ai2 + bi2 + di2 + fi2)
-            if FRICTION:
-                store(a_fric, i, DIM, fi0, fi1, fi2)
-            if DISS:
-                store(a_diss, i, DIM, di0, di1, di2)
+                ai0 = ai1 = ai2 = bi0 = bi1 = bi2 = t0 = t1 = t2 = 0.0
+            store(a, i, DIM, t0, t1, t2)
             if BOUNDARY and PRESSURE:
                 store(a_bnd, i, DIM, bi0, bi1, bi2)
             if WC_BOOK >= 0:
@@ -250,6 +252,9 @@ def make_drivers(spec, parallel: bool) -> dict:
             if code != OK:
                 n_bad += 1
         return n_bad
+
+    d_forces = types.FunctionType(d_forces.__code__, {**d_forces.__globals__, "grain_forces": GF}, d_forces.__name__,
+                                  None, d_forces.__closure__)  # fmt: skip
 
     def d_after_forces(consts, acc, dt, n, x, rho, p, xs, rs, irs, ps, bx, brho, bp, bwall, walls, near, near_n, nbr_f,
                        n_fixed, H, books, params, t, rho0, c2, gamma, H2, inv_hd):  # fmt: skip
@@ -291,10 +296,8 @@ def make_drivers(spec, parallel: bool) -> dict:
         d_over_h = params[st.P_D] / h
         inv_hd = 1.0 / h**DIM
         inv_hd1 = 1.0 / h ** (DIM + 1)
-        guard_dt = st.FRICTION_STIFF_GUARD * params[st.P_CU] * params[st.P_D] / c
         consts = (params[st.P_MASS], params[st.P_EPS] * h * h, params[st.P_MU] * h * c, inv_h, inv_hd1, d_over_h,
-                  (1e-12 * h) ** 2, params[st.P_FRICTION], params[st.P_WALL_FRICTION], params[st.P_SLIP_SPEED],
-                  guard_dt)  # fmt: skip
+                  (1e-12 * h) ** 2)  # fmt: skip
         pconsts = (H2, inv_h, inv_h2, d_over_h, inv_hd1 * inv_h, h, H * H * (1.0 + 4.0 * SUPPORT_TOL))
         return consts, pconsts, inv_hd, H2
 
@@ -334,6 +337,7 @@ class PassStep:
         self.h, self.H, self.d, self.m, self.c = (float(p[k]) for k in (st.P_H, st.P_SUPPORT, st.P_D, st.P_MASS, st.P_C))
         self.rho0, self.gamma, self.c2 = float(p[st.P_RHO0]), float(p[st.P_GAMMA]), self.c * self.c
         self.consts, self.pconsts, self.inv_hd, self.H2 = self.D["consts"](p)
+        self.pair_c = pair_constants(spec, p)  # the pair terms' constants (engine/hooks.py)
         self.cont = st.stores_pair_wc(spec)
         self.calls = {k: 0 for k in PASSES}
 
@@ -411,7 +415,7 @@ class PassStep:
                                 sim.bx, sim.bv, sim.brho, sim.bp, sim.bsrc, sim.bwall, sim.walls, sim.order,
                                 sim.dom_lo, sim.dom_hi, sim._near, sim._near_n, sim._nbr_f, self.consts, sim.a,
                                 sim.a_fric, sim.a_diss, sim.a_bnd, books, p, n_fixed, H, sim._flag,
-                                p[st.P_RHO_MAX])  # fmt: skip
+                                p[st.P_RHO_MAX], self.pair_c)  # fmt: skip
             marks.append(("forces", marks[-1][2], clock()))
             D["after_forces"](self.consts, sim.acc, dt, n, sim.x, sim.rho, sim.p, sim._xs, sim._rs, sim._irs, sim._ps,
                               sim.bx, sim.brho, sim.bp, sim.bwall, sim.walls, sim._near, sim._near_n, sim._nbr_f,

@@ -1,56 +1,69 @@
 """The force pass of one grain: the pressure force (11) of every pair within H (the
 step's compact list, pairs.pair_sums), with the pair terms of the effects (hook "pair":
-dissipation, friction) composed in.
+dissipation, friction, ...) composed in.
+
+:func:`grain_forces` is a template: engine/hooks.py (``pair_forces``) writes it for one
+scene, as it writes the time loop, each marker below replaced by the calls of the scene's
+pair terms (registry.PAIR_HOOK; none is named here): per term, three sums set to zero
+before the pair loop, ``q0, q1, q2 = term(<its arguments>)`` added to them for every
+pair, and after the loop the sums stored in the share its effect books (``books[B]``)
+and added to a_i, in registry order. A term's arguments are expressions over the pair's
+shared quantities (registry.PAIR_QUANTITIES: g_, gf, e, vdx, inv_den, the velocities,
+grain/boundary, ...) and this function's arrays; their constant parts (``params[P[0]] *
+params[P[2]]``) are evaluated once per call of the time loop, before any loop, and
+arrive in the tuple ``pair_c``.
 
 Called from the stepper's force loop, once per grain, and inlined there by LLVM: the
-structural switches (DIM, KERNEL, DERIV, BOUNDARY, VEL, DISS, FRICTION, PAIR_F) arrive
-as literal constants, so a disabled term is absent from the compiled loop. Not numba's
-inline="always": that copies every array argument into a variable of the loop body,
-and each copy is an atomic reference-count increment and decrement per grain (19 of
-each with walls and bottom; benchmarks/perf_probe.py, 10^4 grains, 1 thread: 1.33x the
-CPU time per particle-step of 3ce8d8c's hand-written loop, 0.99x with this call). error_model="numpy" (as in every parallel loop body): no
-ZeroDivisionError exits, so numba's reference-count pruning removes this function's
-own increments of its arguments, and LLVM inlines it; the divisions are the same IEEE
-operations (a zero divisor gives inf instead of an exception, caught as non-finite).
-Grain-grain and grain-boundary pairs share one loop body; they differ in where the neighbour's
-fields are read and in which sum (a_i vs a_bnd) the pressure force goes to. A new pair
-term (a contact law) lands here, under its own switch, and returns its own sums.
-The plain reference is sph_service.testing.reference.forces_reference.
+structural switches (DIM, KERNEL, DERIV, BOUNDARY, VEL, VDX, PAIR_F) arrive as literal
+constants, and a term that is off has no call at all. Not numba's inline="always": that
+copies every array argument into a variable of the loop body, and each copy is an
+atomic reference-count increment and decrement per grain (19 of each with walls and
+bottom; benchmarks/perf_probe.py, 10^4 grains, 1 thread: 1.33x the CPU time per
+particle-step of 3ce8d8c's hand-written loop, 0.99x with this call).
+error_model="numpy" (as in every parallel loop body): no ZeroDivisionError exits, so
+numba's reference-count pruning removes this function's own increments of its
+arguments, and LLVM inlines it; the divisions are the same IEEE operations (a zero
+divisor gives inf instead of an exception, caught as non-finite). Grain-grain and
+grain-boundary pairs share one loop body; they differ in where the neighbour's fields
+are read and in which sum (a_i vs a_bnd) the pressure force goes to. The plain
+reference is sph_service.testing.reference.forces_reference.
 """
 
 from __future__ import annotations
 
 import math
 
-from .jit import njit
-
-from .effects.dissipation import dissipation_pair
-from .effects.friction import boundary_rigid_velocity, friction_pair
+from .integrate import store  # noqa: F401 (the composed stores of the pair terms' sums)
 from .kernels import kernel_df
 from .pairs import coincident_direction, row3
 
 
-@njit(cache=True, error_model="numpy")  # not inline="always": the module docstring
+def pair_begin_terms(**site):
+    """Marker of the pair hook in :func:`grain_forces`, replaced there by engine/hooks.py
+    (module docstring); so are :func:`pair_terms` and :func:`pair_end_terms`."""
+    raise RuntimeError("a hook marker runs only as replaced by engine/hooks.pair_forces")
+
+
+pair_terms = pair_end_terms = pair_begin_terms
+
+
 def grain_forces(i, S, x, v, rho, p, ids, xs, vs, rs, irs, ps, bx, bv, brho, bp, bsrc, bwall, walls, order, dom_lo,
-                 dom_hi, nbr, nbr_n, nbr_f, C):  # fmt: skip
-    """Grain i's pair sums [m/s^2]: (pressure from grains, from boundary particles,
-    dissipation, friction), three components each. S: the stepper's structural
-    constants, C: its numeric ones (tuples: a call with over 30 arguments compiles to
-    a star-args call, which numba cannot inline)."""
-    DIM, VERT, KERNEL, DERIV, BOUNDARY, VEL, DISS, FRICTION, PAIR_F = S
-    m, eps_h2, mu_hc, inv_h, inv_hd1, d_over_h, tiny2, mu_f, mu_w, u_slip, guard_dt = C
+                 dom_hi, nbr, nbr_n, nbr_f, books, pair_c, C):  # fmt: skip
+    """Grain i's pair sums [m/s^2]: (pressure from grains, from boundary particles, a_i
+    = their sum plus every pair term's), three components each; each pair term's own
+    sums stored in its booked share (``books``). S: the stepper's structural constants,
+    C: its numeric ones, ``pair_c`` the pair terms' (tuples: a call with over 30
+    arguments compiles to a star-args call, which numba cannot inline). A template:
+    engine/hooks.pair_forces compiles it for a scene (module docstring)."""
+    DIM, VERT, KERNEL, DERIV, BOUNDARY, VEL, VDX, _FRICTION, PAIR_F = S
+    m, eps_h2, _mu_hc, inv_h, inv_hd1, d_over_h, tiny2 = C
     ai0 = 0.0
     ai1 = 0.0
     ai2 = 0.0
-    di0 = 0.0
-    di1 = 0.0
-    di2 = 0.0
     bi0 = 0.0
     bi1 = 0.0
     bi2 = 0.0
-    fi0 = 0.0  # friction (effect "friction")
-    fi1 = 0.0
-    fi2 = 0.0
+    pair_begin_terms()  # hook "pair": each term's sums, zero
     xi0, xi1, xi2 = row3(DIM, x, i)
     vi0 = 0.0
     vi1 = 0.0
@@ -81,7 +94,7 @@ def grain_forces(i, S, x, v, rho, p, ids, xs, vs, rs, irs, ps, bx, bv, brho, bp,
             rhoj = brho[j]
             inv_rhoj = 1.0 / rhoj
             pj = bp[j]
-            if DISS:
+            if VDX:
                 vj0, vj1, vj2 = row3(DIM, bv, j)
         e0 = xi0 - xj0
         e1 = xi1 - xj1
@@ -90,14 +103,14 @@ def grain_forces(i, S, x, v, rho, p, ids, xs, vs, rs, irs, ps, bx, bv, brho, bp,
         vdx = 0.0  # u_ij . x_ij
         inv_den = 0.0  # 1 / (rho_bar_ij (r^2 + eps h^2)), for Pi_ij
         den = 1.0  # (defined on every path: numba's parallel lowering needs it typed)
-        if DISS:
+        if VDX:
             vdx = (vi0 - vj0) * e0 + (vi1 - vj1) * e1 + (vi2 - vj2) * e2
             den = 0.5 * (rhoi + rhoj) * (r2 + eps_h2)
         if PAIR_F:
             # (dW/dr)/r from the density pass: grad_i W_ij = that x x_ij,
             # so e stays x_ij (not normalised) and g_ carries the 1/r; a
             # coincident pair has grad W = 0 (pair_kernels)
-            if DISS:
+            if VDX:
                 inv_den = 1.0 / den
             g_ = -m * nbr_f[i, k]
         else:
@@ -110,7 +123,7 @@ def grain_forces(i, S, x, v, rho, p, ids, xs, vs, rs, irs, ps, bx, bv, brho, bp,
                 vdx = 0.0
             else:
                 r = math.sqrt(r2)
-                if DISS:
+                if VDX:
                     # one division gives both 1/r and 1/den (the divider is
                     # the bottleneck of this loop)
                     inv = 1.0 / (r * den)
@@ -133,22 +146,6 @@ def grain_forces(i, S, x, v, rho, p, ids, xs, vs, rs, irs, ps, bx, bv, brho, bp,
             bi0 += gf * e0
             bi1 += gf * e1
             bi2 += gf * e2
-        if DISS:
-            gd = dissipation_pair(g_, vdx, inv_den, mu_hc)
-            di0 += gd * e0
-            di1 += gd * e1
-            di2 += gd * e2
-        if FRICTION:
-            if grain:
-                mu_p = mu_f
-                uj0, uj1, uj2 = vj0, vj1, vj2
-            else:
-                mu_p = mu_w
-                uj0, uj1, uj2 = boundary_rigid_velocity(bsrc[-1 - s], bwall[-1 - s], walls)
-            fx0, fx1, fx2 = friction_pair(
-                mu_p, abs(gf), vi0 - uj0, vi1 - uj1, vi2 - uj2, e0, e1, e2, u_slip, guard_dt
-            )
-            fi0 += fx0
-            fi1 += fx1
-            fi2 += fx2
-    return ai0, ai1, ai2, bi0, bi1, bi2, di0, di1, di2, fi0, fi1, fi2
+        pair_terms()  # hook "pair": each term's share of the pair, added to its sums
+    t0, t1, t2 = pair_end_terms(a0=ai0 + bi0, a1=ai1 + bi1, a2=ai2 + bi2)  # a_i; the sums stored in their shares
+    return ai0, ai1, ai2, bi0, bi1, bi2, t0, t1, t2

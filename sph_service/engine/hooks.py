@@ -19,6 +19,13 @@ per array they pass on and per call -- ~0.5 us per step at the 8-grain column, s
 line; ~2 us with run-time switches, which also defeat numba's reference-count pruning;
 effects/__init__.py, "How the stepper composes them".)
 
+Hook "pair" (registry.PAIR_HOOK) is composed the same way into the force pass's pair
+loop: :func:`pair_forces` writes forces.grain_forces for a scene (its three markers:
+the terms' sums, their calls per pair, the stores of the sums into their shares and
+the total a_i), and the time loop calls that function; the constant parts of the
+terms' arguments (over ``params``) are computed by the time loop once per call, at its
+``pair_c = pair_consts_terms()`` marker (:func:`pair_constants_source`).
+
 The generated function keeps the original's file name and line numbers (a term's calls
 share its marker's first line; the marker's other lines are left blank), its closure
 (the same constants) and its globals plus the terms (``_hook_<hook>_<k>``; the serial
@@ -30,19 +37,26 @@ stepper also closes over :data:`STAMP` (the source files of terms outside the en
 from __future__ import annotations
 
 import ast
+import functools
 import hashlib
 import inspect
 import os
 import textwrap
 
+from . import forces
 from .effects.base import Call
-from .effects.registry import BODY_EFFECTS, BODY_HOOK, EFFECTS, SHARE_HOOK, STEP_HOOKS, check_term, resolve_term
-from .effects.registry import hook_terms, term_args, term_slots
+from .effects.registry import BODY_EFFECTS, BODY_HOOK, EFFECTS, PAIR_HOOK, SHARE_HOOK, STEP_HOOKS, check_term
+from .effects.registry import constant_parts, hook_terms, resolve_term, term_args, term_slots
+from .jit import njit
 from .layout import booked_shares
 from .twins import serial_twin
 
-#: every composed hook
+#: every hook composed into the time loop
 COMPOSED = STEP_HOOKS + (SHARE_HOOK,)
+#: the time loop's marker of the pair terms' constants (``pair_c = pair_consts_terms()``)
+PAIR_CONSTS = "pair_consts"
+#: the markers of forces.grain_forces (hook "pair": :func:`pair_forces`)
+PAIR_MARKERS = ("pair_begin", PAIR_HOOK, "pair_end")
 
 
 def _groups(hook, effects):
@@ -64,7 +78,7 @@ def _groups(hook, effects):
 
 
 #: hook -> [(Call, [effects declaring it])]
-GROUPS = {h: _groups(h, EFFECTS.values()) for h in COMPOSED}
+GROUPS = {h: _groups(h, EFFECTS.values()) for h in COMPOSED + (PAIR_HOOK,)}
 #: hook -> the effect names of each of its terms
 HOOKS = {h: tuple(tuple(e.name for e in es) for _, es in g) for h, g in GROUPS.items()}
 
@@ -128,27 +142,31 @@ def term_globals(serial=False) -> dict:
     ``_hook_<hook>_<k>`` (``serial``: its serial twin)."""
     out = {}
     for h, groups in GROUPS.items():
+        if h == PAIR_HOOK:
+            continue  # (the pair terms are globals of the composed grain_forces)
         for k, (call, _) in enumerate(groups):
             fn = resolve_term(call.fn)
             out[f"_hook_{h}_{k}"] = serial_twin(fn) if serial else fn
     return out
 
 
-def _markers(tree):
+def _markers(tree, hooks=COMPOSED):
     """[(first line, last line, hook, site, prefix)] of the marker statements in a
-    function's AST: ``<hook>_terms(name=value, ...)`` as a statement, or
-    ``x += <hook>_terms(...)``."""
+    function's AST: ``<hook>_terms(name=value, ...)`` as a statement, ``x +=
+    <hook>_terms(...)`` or ``x, y = <hook>_terms(...)``."""
     out = []
     for node in ast.walk(tree):
         if isinstance(node, ast.Expr):
             value, prefix = node.value, ""
         elif isinstance(node, ast.AugAssign) and isinstance(node.op, ast.Add) and isinstance(node.target, ast.Name):
             value, prefix = node.value, f"{node.target.id} += "
+        elif isinstance(node, ast.Assign) and len(node.targets) == 1:
+            value, prefix = node.value, f"{ast.unparse(node.targets[0])} = "
         else:
             continue
         if isinstance(value, ast.Call) and isinstance(value.func, ast.Name) and value.func.id.endswith("_terms"):
             hook = value.func.id[: -len("_terms")]
-            if hook in COMPOSED:
+            if hook in hooks:
                 site = {kw.arg: ast.unparse(kw.value) for kw in value.keywords}
                 out.append((node.lineno, node.end_lineno, hook, site, prefix))
     return out
@@ -162,14 +180,15 @@ def file_lines(path) -> list[str]:
         return f.readlines()
 
 
-def _factory(func, lines, first, replace):
-    """``func`` re-made from its source ``lines`` at their line numbers, each marker
-    replaced by ``replace(hook, site, prefix)`` (a list of statements), its closure the
-    original's constants (a factory function whose parameters are its free variables)."""
+def _factory(func, lines, first, replace, hooks=COMPOSED, extra_free=()):
+    """``func`` re-made from its source ``lines`` at their line numbers, each marker of
+    ``hooks`` replaced by ``replace(hook, site, prefix)`` (a list of statements), its
+    closure the original's constants (a factory function whose parameters are its free
+    variables), then ``extra_free`` (names the replacements may use as constants)."""
     src = textwrap.dedent("".join(lines))
     indent = len(lines[0]) - len(lines[0].lstrip())
     body = src.splitlines()
-    for lo, hi, hook, site, prefix in _markers(ast.parse(src)):
+    for lo, hi, hook, site, prefix in _markers(ast.parse(src), hooks):
         calls = replace(hook, site, prefix)
         if calls is None:
             continue
@@ -177,14 +196,14 @@ def _factory(func, lines, first, replace):
         body[lo - 1] = pad + ("; ".join(calls) if calls else "pass")
         for j in range(lo, hi):
             body[j] = ""
-    free = func.__code__.co_freevars
+    free = func.__code__.co_freevars + tuple(extra_free)
     head = "\n" * max(first - 2, 0) + f"def _compose_factory({', '.join(free)}):\n"
     return head + textwrap.indent("\n".join(body), " " * max(indent, 4)) + f"\n    return {func.__name__}\n"
 
 
-def _make(func, text, glob):
+def _make(func, text, glob, extra=()):
     exec(compile(text, func.__code__.co_filename, "exec"), glob)
-    out = glob["_compose_factory"](*[c.cell_contents for c in (func.__closure__ or ())])
+    out = glob["_compose_factory"](*[c.cell_contents for c in (func.__closure__ or ())], *extra)
     out.__qualname__ = func.__qualname__
     out.__module__ = func.__module__
     out.__doc__ = func.__doc__
@@ -194,8 +213,11 @@ def _make(func, text, glob):
 def _shape(code):
     """What must agree between a function and its re-made twin (not the bytecode: a
     name bound by an import in the original module compiles to LOAD_ATTR, elsewhere to
-    LOAD_METHOD): the lines that have code, the local names, the constants."""
-    return {ln for _, _, ln in code.co_lines()}, code.co_varnames, code.co_consts, sorted(code.co_names)
+    LOAD_METHOD): the lines that have code, the local names, the constants (strings as
+    inspect.cleandoc gives them: a module-level function re-made inside the factory has
+    its docstring indented once more)."""
+    consts = tuple(inspect.cleandoc(c) if isinstance(c, str) else c for c in code.co_consts)
+    return {ln for _, _, ln in code.co_lines()}, code.co_varnames, consts, sorted(code.co_names)
 
 
 def compose(func, spec, serial=False, source=None):
@@ -205,15 +227,114 @@ def compose(func, spec, serial=False, source=None):
     terms' serial twins). ``source``: :func:`file_lines` of func's file, taken at import
     (default: read now); checked against ``func``'s code (:func:`_shape`; RuntimeError
     if the file changed since ``func`` was compiled)."""
+    lines, first = _checked_source(func, source)
+
+    def replace(hook, site, prefix):
+        if hook == PAIR_CONSTS:
+            return [prefix + pair_constants_source(spec)]
+        return term_calls(hook, *hook_switches(hook, spec), site, prefix)
+
+    text = _factory(func, lines, first, replace, COMPOSED + (PAIR_CONSTS,))
+    # the time loop calls the scene's composed force pass (grain_forces, a global)
+    return _make(func, text, {**func.__globals__, **term_globals(serial), "grain_forces": pair_forces(spec)[0]})
+
+
+def _checked_source(func, source=None, hooks=COMPOSED + (PAIR_CONSTS,)):
+    """(lines, first line) of ``func``'s source (``source``: its file's lines, taken at
+    import; default: read now), checked against its compiled code (:func:`_shape`)."""
     first = func.__code__.co_firstlineno
     lines = inspect.getblock((source or file_lines(func.__code__.co_filename))[first - 1:])
-    same = _make(func, _factory(func, lines, first, lambda *a: None), dict(func.__globals__))
+    same = _make(func, _factory(func, lines, first, lambda *a: None, hooks), dict(func.__globals__))
     if _shape(same.__code__) != _shape(func.__code__):
         raise RuntimeError(f"{func.__code__.co_filename}: the source of {func.__qualname__} differs from its "
                            "compiled code (the file changed since it was imported): restart the process")
-    text = _factory(func, lines, first, lambda hook, site, prefix: term_calls(hook, *hook_switches(hook, spec), site,
-                                                                               prefix))  # fmt: skip
-    return _make(func, text, {**func.__globals__, **term_globals(serial)})
+    return lines, first
+
+
+# --- hook "pair": the force pass's pair loop (forces.grain_forces) ----------------------
+#: forces.py's lines at import (the template's source, as stepper._SOURCE)
+_FORCES_SOURCE = file_lines(forces.__file__)
+#: the pair quantities that need the velocities read, and those that need vdx / inv_den
+#: computed (the structural switches VEL and VDX of grain_forces)
+_VELOCITY_NAMES = frozenset({"vdx", "inv_den", "vi0", "vi1", "vi2", "vj0", "vj1", "vj2"})
+_VDX_NAMES = frozenset({"vdx", "inv_den"})
+
+
+@functools.lru_cache(maxsize=None)
+def pair_parts(spec) -> tuple[tuple[str, ...], tuple[tuple[int, str, int], ...]]:
+    """(constants, terms) of hook "pair" for ``spec``: the constant sub-expressions of
+    the arguments of the terms that are on (sources over ``params``, P, A, B as literals;
+    registry.constant_parts), and per term that is on (k, its argument list with those
+    replaced by ``pair_c[j]``, the place in ``books`` of the share its sums are stored
+    in, -1: none)."""
+    on, bk = hook_switches(PAIR_HOOK, spec)
+    consts, terms = [], []
+    for k, (call, es) in enumerate(GROUPS[PAIR_HOOK]):
+        if not on[k]:
+            continue
+        P, A = term_slots(es[0])
+        tree = _Subst({"P": P, "A": A, "B": bk[k]}, {}).visit(ast.parse(f"f({term_args(call)})", mode="eval"))
+        tree, parts = constant_parts(tree, len(consts))
+        consts += [ast.unparse(x) for x in parts]
+        terms.append((k, ast.unparse(tree)[2:-1], next((b for b in bk[k] if b >= 0), -1)))
+    return tuple(consts), tuple(terms)
+
+
+def pair_structure(spec) -> tuple[bool, bool]:
+    """(VEL, VDX) for grain_forces: whether a pair term that is on uses a velocity, and
+    whether it uses vdx or inv_den (computed, with the boundary particles' velocities
+    read, only then)."""
+    used = set()
+    for k, args, _ in pair_parts(spec)[1]:
+        used |= {n.id for n in ast.walk(ast.parse(f"f({args})", mode="eval")) if isinstance(n, ast.Name)}
+    return bool(used & _VELOCITY_NAMES), bool(used & _VDX_NAMES)
+
+
+def pair_constants_source(spec) -> str:
+    """The tuple ``pair_c`` the time loop computes once per call (before any loop) and
+    passes to grain_forces: the pair terms' constant parts, then 0.0 (never empty)."""
+    return "(" + ", ".join(pair_parts(spec)[0] + ("0.0",)) + ",)"
+
+
+def pair_constants(spec, params) -> tuple:
+    """``pair_c`` computed in Python (benchmarks/_passes.py): the same IEEE operations."""
+    return eval(pair_constants_source(spec), {"__builtins__": {}}, {"params": params})  # noqa: S307 (our source)
+
+
+def _pair_replace(terms):
+    """The replacement of grain_forces' markers (forces.py docstring) for ``terms``."""
+
+    def replace(hook, site, prefix):
+        if hook == "pair_begin":
+            return ["_pair_key = PAIR_KEY"] + [f"_p{k}_{c} = 0.0" for k, _, _ in terms for c in range(3)]
+        if hook == PAIR_HOOK:
+            out = []
+            for k, args, _ in terms:
+                out.append(f"_q{k}_0, _q{k}_1, _q{k}_2 = _hook_pair_{k}({args})")
+                out += [f"_p{k}_{c} += _q{k}_{c}" for c in range(3)]
+            return out
+        out = [f"store(books[{b}], i, DIM, _p{k}_0, _p{k}_1, _p{k}_2)" for k, _, b in terms if b >= 0]
+        return out + [prefix + ", ".join(" + ".join([site[f"a{c}"]] + [f"_p{k}_{c}" for k, _, _ in terms])
+                                          for c in range(3))]  # fmt: skip
+
+    return replace
+
+
+@functools.lru_cache(maxsize=None)
+def pair_forces(spec):
+    """(numba function, key): forces.grain_forces written for ``spec`` (its markers
+    replaced by the calls of the pair terms that are on, forces.py docstring), compiled
+    with numba's cache (same file, name and line numbers; its closure holds ``key``, a
+    digest of the composed source, its constants and :data:`STAMP`, so that each
+    composition is its own cache entry). The stepper closes over ``key`` too."""
+    func = forces.grain_forces
+    lines, first = _checked_source(func, _FORCES_SOURCE, PAIR_MARKERS)
+    consts, terms = pair_parts(spec)
+    text = _factory(func, lines, first, _pair_replace(terms), PAIR_MARKERS, ("PAIR_KEY",))
+    digest = hashlib.sha256("\n".join((text, *consts, STAMP)).encode()).hexdigest()
+    key = int(digest[:15], 16)
+    glob = {**func.__globals__, **{f"_hook_pair_{k}": resolve_term(GROUPS[PAIR_HOOK][k][0].fn) for k, _, _ in terms}}
+    return njit(cache=True, error_model="numpy")(_make(func, text, glob, (key,))), key
 
 
 def _stamp() -> str:

@@ -44,13 +44,13 @@ from .jit import njit, prange
 
 from .contact import contact_structure
 from .continuity import CONTINUITY, continuity_density, continuity_density_serial, continuity_memory, continuity_memory_serial  # noqa: E501
-from .effects.friction import FRICTION_STIFF_GUARD
+from .effects.friction import FRICTION_STIFF_GUARD  # noqa: F401 (stepper.FRICTION_STIFF_GUARD: testing.reference)
 from .effects.mirror_walls import BOTTOM, N_WALL_COLS, W_ACTIVE, W_AXIS, W_POS, W_VEL, W_YLOW  # noqa: F401
 from .effects.mirror_walls import append_ghosts, update_ghosts, wall_bits, walls_moved
 from .effects.registry import body_switches, body_terms
 from .effects.relaxation import relaxation_factor
 from .forces import grain_forces
-from .hooks import STAMP as HOOK_STAMP, compose, file_lines
+from .hooks import STAMP as HOOK_STAMP, compose, file_lines, pair_forces, pair_structure
 from .integrate import book, first_bad, kick_drift, kick_relax, kick_structure, max_speed2, stop, store
 from .kernels import SUPPORT_TOL, kernel_f_q2
 from .layout import *  # noqa: F401,F403 (P_*, ACC_*, status codes, StepperSpec: importable from here)
@@ -67,7 +67,10 @@ def pass_structure(spec: StepperSpec):
     of (10))."""
     dim = spec.dim
     boundary = spec.walls or spec.bottom
-    vel = spec.dissipation or spec.friction or contact_structure(spec)[1]  # the force pass reads velocities
+    # the force pass reads velocities (a pair term uses one, or the contact pass runs);
+    # it computes u_ij . x_ij and 1/(rho_bar (r^2 + eps h^2)) where a pair term uses them
+    pair_vel, vdx = pair_structure(spec)
+    vel = pair_vel or contact_structure(spec)[1]
     cont = spec.pressure and spec.density == CONTINUITY
     # the stencil: (2 reach + 1)^(D-1) rows of ROW = 2 reach + 1 consecutive cells
     # (Grid.offsets is sorted); the middle row holds the grain's own cell
@@ -81,7 +84,7 @@ def pass_structure(spec: StepperSpec):
     # (nbr_w) for its two passes.
     pair_f = stores_pair_gradients(spec)
     return ((dim, boundary, row, o_mid), (spec.kernel, spec.derivative, dim, pair_f, cont),
-            (dim, dim - 1, spec.kernel, spec.derivative, boundary, vel, spec.dissipation, spec.friction, pair_f),
+            (dim, dim - 1, spec.kernel, spec.derivative, boundary, vel, vdx, spec.friction, pair_f),
             kernel_f_q2.py_func(spec.kernel, dim, 0.0))  # fmt: skip
 
 
@@ -92,7 +95,7 @@ def step_terms(**site):
     raise RuntimeError("a hook marker runs only as replaced by engine/hooks.compose")
 
 
-after_density_terms = after_forces_terms = kick_terms = force_share_terms = step_terms
+after_density_terms = after_forces_terms = kick_terms = force_share_terms = pair_consts_terms = step_terms
 
 
 @functools.lru_cache(maxsize=None)
@@ -113,14 +116,11 @@ def make_stepper(spec: StepperSpec, parallel: bool = True):
     DERIV = spec.derivative
     PRESSURE = spec.pressure
     BODY_ON = body_switches(spec)  # hook "body" (gravity): a constant tuple; off terms leave no code
-    DISS = spec.dissipation
     WALLS = spec.walls
     BOTTOM_ON = spec.bottom
     BOUNDARY = spec.walls or spec.bottom
     RELAX = spec.relaxation
-    FRICTION = spec.friction
     CSTRUCT, CONTACT, TABLE, _ = contact_structure(spec)  # contact effects (engine/contact.py)
-    VEL = spec.dissipation or spec.friction or CONTACT  # the force pass reads velocities
     REORDER = spec.reorder_interval
     CONT = spec.pressure and spec.density == CONTINUITY
     # the booked force shares (layout.booked_shares): their acc[] slots, padded
@@ -130,13 +130,15 @@ def make_stepper(spec: StepperSpec, parallel: bool = True):
     S0, S1, S2, S3, S4, S5 = SLOTS
     PAIR_F = stores_pair_gradients(spec)
     LSTRUCT, PSTRUCT, STRUCT, W0 = pass_structure(spec)
+    VEL = STRUCT[5]  # the force pass reads velocities (pair terms, contacts)
+    PAIR_KEY = pair_forces(spec)[1]  # the composed force pass (hooks.pair_forces): its key
     KICKS = kick_structure(spec)  # the kick loops' (integrate.kick_drift, kick_relax)
     STAMP = HOOK_STAMP  # (a closure constant: numba's cache key then follows it)
 
     def advance(grains, bnd, cells, work, lists, ctl, perm, books, t_end, max_steps, cont):
         # the constants the hooks' terms may name (registry.HOOK_NAMES), and the stamp of
         # the terms outside the engine (hooks.STAMP): closure constants of this loop
-        _hook_constants = (STAMP, STRUCT, CONT, BOTTOM_ON, CSTRUCT, DIM, VERT)  # noqa: F841
+        _hook_constants = (STAMP, PAIR_KEY, STRUCT, CONT, BOTTOM_ON, CSTRUCT, DIM, VERT)  # noqa: F841
         # the structures unpacked to locals, before any prange loop (layout.py)
         x, v, a, ids, rho, p, cont_t, a_diss, a_fric, a_bnd = grains
         bx, bv, brho, bp, bsrc, bwall, n_fixed, b_origin, b_count, bin_acc = bnd
@@ -166,11 +168,9 @@ def make_stepper(spec: StepperSpec, parallel: bool = True):
         inv_hd1 = 1.0 / h ** (DIM + 1)
         rho_max = params[P_RHO_MAX]
         tiny2 = (1e-12 * h) ** 2
-        mu_f = params[P_FRICTION]
-        mu_w = params[P_WALL_FRICTION]
-        u_slip = params[P_SLIP_SPEED]
-        guard_dt = FRICTION_STIFF_GUARD * cu * d / c  # friction: the largest CFL step, times the guard
-        consts = (m, eps_h2, mu_hc, inv_h, inv_hd1, d_over_h, tiny2, mu_f, mu_w, u_slip, guard_dt)
+        consts = (m, eps_h2, mu_hc, inv_h, inv_hd1, d_over_h, tiny2)
+        # the pair terms' constants (hook "pair": their arguments' parts over params[])
+        pair_c = pair_consts_terms()
 
         t = clock[0]
         step = int(clock[1])
@@ -315,21 +315,18 @@ def make_stepper(spec: StepperSpec, parallel: bool = True):
             # ---- accelerations (11) over the step's pairs within H, with divergence checks
             # grain-grain and grain-boundary pairs share one loop body; they differ in
             # where the neighbour's fields are read and in which sum (a_i vs a_bnd)
-            # the pressure force goes to. Hook "pair": dissipation, friction.
+            # the pressure force goes to. Hook "pair" (dissipation, friction): composed into
+            # grain_forces (hooks.pair_forces), which stores each term's sums in its share.
             n_bad = 0
             for i in prange(n):
                 if PRESSURE:
-                    ai0, ai1, ai2, bi0, bi1, bi2, di0, di1, di2, fi0, fi1, fi2 = grain_forces(
+                    ai0, ai1, ai2, bi0, bi1, bi2, t0, t1, t2 = grain_forces(
                         i, STRUCT, x, v, rho, p, ids, xs, vs, rs, irs, ps, bx, bv, brho, bp, bsrc, bwall, walls, order,
-                        dom_lo, dom_hi, near, near_n, nbr_f, consts,
+                        dom_lo, dom_hi, near, near_n, nbr_f, books, pair_c, consts,
                     )  # fmt: skip
                 else:
-                    ai0 = ai1 = ai2 = bi0 = bi1 = bi2 = di0 = di1 = di2 = fi0 = fi1 = fi2 = 0.0
-                store(a, i, DIM, ai0 + bi0 + di0 + fi0, ai1 + bi1 + di1 + fi1, ai2 + bi2 + di2 + fi2)
-                if FRICTION:
-                    store(a_fric, i, DIM, fi0, fi1, fi2)
-                if DISS:
-                    store(a_diss, i, DIM, di0, di1, di2)
+                    ai0 = ai1 = ai2 = bi0 = bi1 = bi2 = t0 = t1 = t2 = 0.0
+                store(a, i, DIM, t0, t1, t2)
                 if BOUNDARY and PRESSURE:
                     store(a_bnd, i, DIM, bi0, bi1, bi2)
                 # ---- hook "force_share" (wall_correction: its share replaces the paper's pressure)

@@ -39,9 +39,26 @@ differs from one process to the next: no closures over dispatchers). At the hook
   fac=1.0)``) replaced by the calls of the terms that are on, exactly as a hand-written
   call. Same file, line numbers and closure as the written loop; numba's cache keys the
   result by its bytecode.
+* ``"pair"`` (dissipation, friction), per pair in the force pass: **generated source**
+  too (hooks.pair_forces): forces.grain_forces is a template whose markers (one before
+  the pair loop, one at the accumulation site in it, one after it) become, per term that
+  is on, its three sums, ``q0, q1, q2 = term(<its arguments>)`` added to them per pair,
+  and after the loop the sums stored in the effect's booked share (``books[B]``) and
+  added to a_i in registry order -- the code the hand-written switches (DISS, FRICTION)
+  gave, bit for bit (benchmarks/engine_bits.py: identical to c3e2e9c on all six scenes).
+  A term's arguments are written over the pair's shared quantities
+  (registry.PAIR_QUANTITIES: g_, gf, e0..e2, vdx, inv_den, the velocities, grain or
+  boundary, ...) and grain_forces' arrays (registry.HOOK_NAMES["pair"]); their constant
+  parts over ``params`` (``params[P[0]] * params[P[2]] * params[P[3]]``: dissipation's mu
+  h c_s) are evaluated once per call of the time loop, before any loop, and reach the
+  pair loop in the tuple ``pair_c`` (registry.constant_parts; check_term refuses
+  ``params`` beside a pair quantity). vdx and inv_den are computed, and the boundary
+  particles' velocities read, only where a term that is on uses them (STRUCT's VDX);
+  the velocities only where one uses a velocity (VEL). Each composition is its own
+  numba cache entry: the composed function closes over a digest of its source, and the
+  stepper over the same key.
 * ``"body"`` (gravity): registry.body_terms, a composed njit function, ``inline="always"``,
   switched by a constant tuple (per grain, over plain arrays and scalars only).
-* ``"pair"`` (dissipation, friction): inside forces.grain_forces under its switches.
 
 Measured (serial twin, the 8-grain column of ``python benchmarks/step_cost.py --ref
 6df44f4``: the loop's fixed cost per step; NRT: the atomic reference-count calls in the
@@ -112,8 +129,11 @@ tangential pair forces.
    ``reads``), acc[] slots and booked shares' places as literals; ``term_when`` limits a
    term to some variants, e.g. density summation). A per-grain body force (hook
    ``body``, ``term(a, i, params, slot, dim)``; gravity): registry.body_terms composes
-   it. A pair term (hook ``pair``) still goes into forces.grain_forces under its switch,
-   which returns its sums. A force share to be booked needs no code: a Booking with
+   it. A pair term (hook ``pair``, per pair of the force pass) is a Call too, returning
+   grain i's three acceleration components from the pair [m/s^2]: the torque's, say,
+   ``terms={"pair": Call(torque_pair, "e0, e1, e2, ..., params[P[0]]")}``; its sums go to
+   a_i and to the share of its first Booking with one (``share="a_torque"``), with no
+   edit of forces.py (tests/test_effects_hooks.py: a test-only pair term). A force share to be booked needs no code: a Booking with
    ``share="a_<name>"`` is booked by the kick. A contact table keyed by grain ids
    (shape ``("n", K)`` of ids, ``("n", K, "dim")`` of spring elongations, both
    ``permute=True``) survives the neighbour-list rebuild because it is keyed by

@@ -11,17 +11,18 @@ from __future__ import annotations
 
 from ..jit import njit
 
-from .base import Booking, Effect, Field, Param
+from .base import Booking, Call, Effect, Field, Param
 
 
 @njit(cache=True, inline="always")
-def dissipation_pair(g_, vdx, inv_den, mu_hc):
-    """The pair's Pi_ij factor times g_ = -m dW/dr (or -m (dW/dr)/r with the stored
-    gradients): what multiplies e_ij in grain i's dissipative acceleration [m/s^2].
-    Only approaching pairs (vdx = u_ij . x_ij < 0); a select, not a branch (the sign is
-    unpredictable)."""
+def dissipation_pair(g_, vdx, inv_den, mu_hc, e0, e1, e2):
+    """Grain i's dissipative acceleration from the pair [m/s^2]: the pair's Pi_ij factor
+    times g_ = -m dW/dr (or -m (dW/dr)/r with the stored gradients), along e_ij. Only
+    approaching pairs (vdx = u_ij . x_ij < 0); a select, not a branch (the sign is
+    unpredictable). mu_hc = mu h c_s [m^2/s]."""
     vdx = vdx if vdx < 0.0 else 0.0
-    return g_ * (-mu_hc * vdx * inv_den)
+    gd = g_ * (-mu_hc * vdx * inv_den)
+    return gd * e0, gd * e1, gd * e2
 
 
 def configure(scene, put, ctx):
@@ -47,7 +48,10 @@ EFFECT = Effect(
         Param("MU", "-", "Monaghan dissipation coefficient mu", source="Monaghan 1992"),
         Param("EPS", "-", "dissipation regulariser epsilon (in units of h^2)", source="Monaghan 1992"),
     ),
-    terms={"pair": dissipation_pair},
+    # hook "pair" (forces.grain_forces): mu h c_s from params[] (P: MU, EPS, then H, C),
+    # evaluated once per call of the time loop (a constant part of the arguments)
+    terms={"pair": Call(dissipation_pair, "g_, vdx, inv_den, params[P[0]] * params[P[2]] * params[P[3]], e0, e1, e2")},
+    reads=("H", "C"),
     booking=(Booking("work_dissipation", "work done by the dissipation forces (<= 0)", share="a_diss"),),
     reference="sph_service.testing.reference.forces_reference (the Pi_ij term)",
     spec_flag="dissipation",

@@ -24,7 +24,7 @@ import math
 
 from ..jit import njit
 
-from .base import Booking, Effect, Field, Param
+from .base import Booking, Call, Effect, Field, Param
 from .mirror_walls import BOTTOM, W_AXIS, W_VEL
 
 #: friction's drag rate below the slip speed is kept under 1/(this x C_u d / c_s)
@@ -64,6 +64,21 @@ def boundary_rigid_velocity(src, w, walls):
     return (vw if ax == 0 else 0.0), (vw if ax == 1 else 0.0), (vw if ax == 2 else 0.0)
 
 
+@njit(cache=True, error_model="numpy")  # not inline="always": array arguments (forces.py docstring)
+def friction_pair_term(grain, s, mu_f, mu_w, a_n, vi0, vi1, vi2, vj0, vj1, vj2, e0, e1, e2, u_slip, guard_dt, bsrc,
+                       bwall, walls):  # fmt: skip
+    """Hook "pair": :func:`friction_pair` of grain i with its neighbour s [m/s^2], the
+    grain-grain coefficient ``mu_f`` and the neighbour's velocity (vj) for a grain, the
+    wall coefficient ``mu_w`` and the wall's own velocity for a boundary particle."""
+    if grain:
+        mu_p = mu_f
+        uj0, uj1, uj2 = vj0, vj1, vj2
+    else:
+        mu_p = mu_w
+        uj0, uj1, uj2 = boundary_rigid_velocity(bsrc[-1 - s], bwall[-1 - s], walls)
+    return friction_pair(mu_p, a_n, vi0 - uj0, vi1 - uj1, vi2 - uj2, e0, e1, e2, u_slip, guard_dt)
+
+
 def configure(scene, put, ctx):
     fr = scene.friction
     put("FRICTION", fr.mu)
@@ -89,7 +104,14 @@ EFFECT = Effect(
         Param("WALL_FRICTION", "-", "grain-wall friction coefficient"),
         Param("SLIP_SPEED", "m/s", "friction regularisation speed u_slip", source="Luding 2008"),
     ),
-    terms={"pair": friction_pair, "boundary_velocity": boundary_rigid_velocity},
+    # hook "pair" (forces.grain_forces): the coefficients, u_slip and the stiffness guard's
+    # step (FRICTION_STIFF_GUARD C_u d / c_s) from params[] (P: its own, then CU, D, C),
+    # evaluated once per call of the time loop
+    terms={"pair": Call(friction_pair_term, "grain, s, params[P[0]], params[P[1]], abs(gf), vi0, vi1, vi2, vj0, vj1, "
+                        f"vj2, e0, e1, e2, params[P[2]], {FRICTION_STIFF_GUARD!r} * params[P[3]] * params[P[4]] / "
+                        "params[P[5]], bsrc, bwall, walls"),
+           "boundary_velocity": boundary_rigid_velocity},
+    reads=("CU", "D", "C"),
     booking=(Booking("work_friction", "work done by the friction forces (<= 0)", share="a_fric"),),
     reference="sph_service.testing.reference.forces_reference (the friction term); docs/friction.md",
     spec_flag="friction",

@@ -8,6 +8,8 @@ It drives (nothing else lists effects):
   in registry order; a new effect's parameters append);
 * allocation (:func:`fields_for`: only the named effects' fields, by their shapes);
 * the energy budget (:func:`bookings_for`);
+* the hooks of the time loop and of the force pass's pair loop (engine/hooks.py composes
+  them from :data:`HOOK_NAMES` and each effect's ``terms``; :func:`check_term`);
 * the per-grain body-force hook of the force pass (:data:`body_terms`, composed over
   every effect's ``"body"`` term; the stepper calls it with :func:`body_switches`);
 * the printed pipeline (assembly.builder.describe_pipeline) and docs/effects.md
@@ -57,11 +59,41 @@ BODY_ARITY = 5
 #: parallel loop: plain arrays only (numba 5872/7135), no structure
 SHARE_HOOK = "force_share"
 
+#: the per-pair hook of the force pass (forces.grain_forces, composed by engine/hooks.py):
+#: for every listed pair (i, s) within H, a term returns its three components of grain
+#: i's acceleration [m/s^2]; grain_forces sums them apart, stores the sums in the share
+#: its effect books (the first Booking with a share) and adds them to a_i
+PAIR_HOOK = "pair"
+#: the pair's shared quantities a pair term may use (grain_forces' locals), units SI
+PAIR_QUANTITIES = {
+    "i": "the grain (row of x, v, rho, p)", "s": "the neighbour's entry: >= 0 a grain in cell order (row of xs, vs, "
+    "rs, ps), < 0 the boundary particle -1 - s (row of bx, bv, brho, bp, bsrc, bwall)",
+    "grain": "the neighbour is a grain (not a boundary particle)",
+    "e0": "x_i - x_j, component 0: the unit pair direction, or (wide kernels without friction, PAIR_F) x_ij itself "
+          "with g_ carrying 1/r", "e1": "component 1", "e2": "component 2",
+    "g_": "-m dW/dr [kg/m^(D+1)], or -m (dW/dr)/r with PAIR_F", "gf": "g_ (P_i + P_j) / (rho_i rho_j): the "
+    "pressure force's factor of e [m/s^2]",
+    "vdx": "u_ij . x_ij [m^2/s] (0 unless a term that is on uses vdx or inv_den)",
+    "inv_den": "1 / (rho_bar_ij (r^2 + eps h^2)) [m^3/(kg m^2)] (as vdx)",
+    "vi0": "u_i [m/s] (0 unless a term uses a velocity)", "vi1": "", "vi2": "",
+    "vj0": "u_j [m/s]: a grain's; a boundary particle's (mirrored) only where vdx is computed, else 0 (its wall's "
+           "own velocity: friction.boundary_rigid_velocity)", "vj1": "", "vj2": "",
+    "rhoi": "rho_i [kg/m^3]", "rhoj": "rho_j", "pi_": "P_i [Pa]", "pj": "P_j", "r2": "|x_ij|^2 [m^2]",
+}
+#: grain_forces' arrays a pair term may read (its arguments: x, v, rho, p, ids by grain;
+#: xs, vs, rs, irs, ps in cell order; the boundary particles' bx, bv, brho, bp, bsrc,
+#: bwall; walls, order, dom_lo, dom_hi)
+PAIR_ARRAYS = ("x v rho p ids xs vs rs irs ps bx bv brho bp bsrc bwall walls order dom_lo dom_hi").split()
+#: the one name a pair term may use only in constant sub-expressions (``params[P[0]] *
+#: params[P[2]]``): those are evaluated once per call of the time loop, before any
+#: loop (hooks.pair_constants), and the pair loop reads the values
+PAIR_CONSTANT_NAMES = frozenset({"params"})
+
 #: the time loop's names a per-step term's arguments may use (stepper.advance's locals;
 #: tests/test_effects_hooks.py checks that advance defines each): units SI
 _SCALARS = {
-    "STRUCT": "forces.grain_forces' structural tuple (DIM, VERT, KERNEL, DERIV, BOUNDARY, VEL, DISS, FRICTION, PAIR_F)",
-    "consts": "forces.grain_forces' numeric tuple (m, eps h^2, mu h c, 1/h, 1/h^(D+1), d/h, tiny^2, ...)",
+    "STRUCT": "forces.grain_forces' structural tuple (DIM, VERT, KERNEL, DERIV, BOUNDARY, VEL, VDX, FRICTION, PAIR_F)",
+    "consts": "forces.grain_forces' numeric tuple (m, eps h^2, mu h c, 1/h, 1/h^(D+1), d/h, tiny^2)",
     "DIM": "dimension", "VERT": "the vertical axis (DIM - 1)", "CONT": "density by continuity",
     "BOTTOM_ON": "the bottom row is on", "CSTRUCT": "the contact pass's structure (contact.contact_structure)",
     "n": "grains", "n_b": "boundary particles in use (bottom row, then ghosts)",
@@ -84,6 +116,7 @@ _STRUCTS = ("grains", "bnd", "cells", "work", "ctl", "cont")
 HOOK_NAMES = {
     **{h: frozenset(_SCALARS) | frozenset(_ARRAYS) | frozenset(_STRUCTS) for h in STEP_HOOKS},
     SHARE_HOOK: frozenset(_SCALARS) - {"t", "dt", "fac"} | {"i", "pa0", "pa1", "pa2"} | frozenset(_ARRAYS),
+    PAIR_HOOK: frozenset(PAIR_QUANTITIES) | frozenset(PAIR_ARRAYS) | PAIR_CONSTANT_NAMES,
 }
 #: names a term's arguments may call besides (builtins)
 HOOK_BUILTINS = frozenset({"int", "float", "abs", "min", "max"})
@@ -121,13 +154,46 @@ def hook_terms(e, hook) -> tuple:
     return tuple(term) if isinstance(term, tuple) else (term,)
 
 
+def constant_parts(tree, start=0):
+    """(tree, parts): the maximal sub-expressions of an argument list's AST that use
+    ``params`` and otherwise only constants and builtins (:data:`PAIR_CONSTANT_NAMES`;
+    P, A, B already replaced by their literals), each replaced by ``pair_c[k]`` (k from
+    ``start``); parts:
+    their ASTs, in order. ValueError where ``params`` is left in a sub-expression that
+    also uses a pair quantity (it would be read per pair)."""
+    parts = []
+
+    def constant(node):
+        names = {n.id for n in ast.walk(node) if isinstance(n, ast.Name)}
+        calls = {n.func.id for n in ast.walk(node) if isinstance(n, ast.Call) and isinstance(n.func, ast.Name)}
+        allowed = PAIR_CONSTANT_NAMES | HOOK_BUILTINS | set(SLOT_ARGS)
+        return bool(names & PAIR_CONSTANT_NAMES) and names <= allowed and calls <= HOOK_BUILTINS
+
+    class Hoist(ast.NodeTransformer):
+        def generic_visit(self, node):
+            if isinstance(node, ast.expr) and not isinstance(node, ast.Name) and constant(node):
+                parts.append(node)
+                return ast.copy_location(ast.Subscript(ast.Name("pair_c", ast.Load()), ast.Constant(start + len(parts) - 1),
+                                                       ast.Load()), node)  # fmt: skip
+            return super().generic_visit(node)
+
+    call = tree.body if isinstance(tree, ast.Expression) else tree
+    call.args = [Hoist().visit(a) for a in call.args]
+    left = {n.id for a in call.args for n in ast.walk(a) if isinstance(n, ast.Name)} & PAIR_CONSTANT_NAMES
+    if left:
+        raise ValueError(f"uses {', '.join(sorted(left))} beside a pair quantity (only in constant sub-expressions: "
+                         "registry.PAIR_CONSTANT_NAMES)")  # fmt: skip
+    return tree, parts
+
+
 def check_term(e, hook, fn) -> None:
     """Raise ValueError unless ``fn`` (a term, or the function of a Call) is a numba
     function; at a composed hook, unless its arguments use only names the hook has
     (:data:`HOOK_NAMES`, P, A, B, :data:`HOOK_BUILTINS`) and P, A, B only as whole
     tuples or indexed by a constant; at hook "body", unless it takes the hook's five
-    arguments. (Hook "pair" terms are called by forces.grain_forces by name; the other
-    hooks' terms by the passes that name them.)"""
+    arguments; at hook "pair", also unless ``params`` appears only in constant
+    sub-expressions (:func:`constant_parts`). (The other hooks' terms are called by the
+    passes that name them.)"""
     call = fn if isinstance(fn, Call) else Call(fn)
     if isinstance(call.fn, str):
         return  # resolved when the hooks are composed (engine/hooks.py checks it then)
@@ -155,6 +221,11 @@ def check_term(e, hook, fn) -> None:
         if isinstance(node, ast.Subscript) and isinstance(node.value, ast.Name) and node.value.id in SLOT_ARGS:
             if not isinstance(node.slice, ast.Constant):
                 raise ValueError(f"effect {e.name!r}: term {hook!r}: {node.value.id} indexed by a non-constant")
+    if hook == PAIR_HOOK:
+        try:
+            constant_parts(tree)
+        except ValueError as exc:
+            raise ValueError(f"effect {e.name!r}: term {hook!r} ({call.fn.py_func.__name__}) {exc}") from None
 
 
 #: every attribute an effect must declare (tests/test_effects.py)
@@ -317,8 +388,9 @@ def markdown_table() -> str:
         "`python -m sph_service.engine.effects --markdown`; tests/test_effects.py fails when it is stale.",
         "A scene names its effects (`effects = [...]`); only those are compiled and allocated.",
         "Terms at the hooks step, after_density, after_forces, kick and force_share are written into the",
-        "time loop as calls (engine/hooks.py); body terms are composed into one inlined function; pair",
-        "terms sit in forces.grain_forces. How to add an effect: the docstring of",
+        "time loop as calls (engine/hooks.py); pair terms into the force pass's pair loop",
+        "(forces.grain_forces, the same way); body terms are composed into one inlined function.",
+        "How to add an effect: the docstring of",
         "`sph_service/engine/effects/__init__.py`.",
         "",
         "| effect | what | needs | fields | parameters | energy booking | terms | reference |",

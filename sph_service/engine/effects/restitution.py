@@ -47,7 +47,7 @@ EFFECT = Effect(
         Param("ZETA_N", "-", "normal damping ratio zeta (from e, dashpot_calibration)"),
         Param("P_N", "-", "exponent p of F_n ~ delta^p near contact (3 analytic dW/dr, 2 composite)"),
     ),
-    terms={"pair": normal_dashpot, "after_forces": CONTACT_PASS},
+    terms={"contact_law": normal_dashpot, "after_forces": CONTACT_PASS},
     term_when={"after_forces": _with_pressure},
     booking=(Booking("work_dashpot", "work done by the normal dashpot (<= 0)"),),
     reference="sph_service.testing.reference.contact_pass_reference",

@@ -44,7 +44,7 @@ EFFECT = Effect(
               source="Ai et al. 2011"),
         Param("ETA_R", "-", "rolling damping ratio eta_r (Ai et al. 2011 use 0.3)", source="Ai et al. 2011"),
     ),  # fmt: skip
-    terms={"pair": rolling_law, "after_forces": CONTACT_PASS},
+    terms={"contact_law": rolling_law, "after_forces": CONTACT_PASS},
     term_when={"after_forces": _with_pressure},
     booking=(Booking("work_rolling", "dissipation of the rolling springs: work + change of their energy (<= 0)"),),
     reference="sph_service.testing.reference.contact_pass_reference",

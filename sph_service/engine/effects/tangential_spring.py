@@ -75,7 +75,7 @@ EFFECT = Effect(
               source="Schaefer, Dippel & Wolf 1996"),
         Param("ZETA_T", "-", "tangential damping ratio zeta_t, gamma_t = 2 zeta_t sqrt(m_t k_t)"),
     ),  # fmt: skip
-    terms={"pair": tangential_spring_law, "after_forces": CONTACT_PASS},
+    terms={"contact_law": tangential_spring_law, "after_forces": CONTACT_PASS},
     term_when={"after_forces": _with_pressure},
     booking=(Booking("work_tangential", "dissipation of the tangential springs: work + change of their energy (<= 0)"),),
     reference="sph_service.testing.reference.contact_pass_reference",
