@@ -51,7 +51,6 @@ from __future__ import annotations
 import functools
 import math
 import time
-import types
 
 from numba import njit, prange
 
@@ -67,8 +66,9 @@ from sph_service.engine.effects.pressure import pair_form_excess, pair_form_exce
 from sph_service.engine.effects.registry import body_switches, body_terms
 from sph_service.engine.effects.relaxation import relaxation_factor
 from sph_service.engine.effects.wall_correction import correction_share
-from sph_service.engine.forces import grain_forces  # a template: make_drivers binds hooks.pair_forces(spec)
-from sph_service.engine.hooks import pair_constants, pair_forces
+from sph_service.engine.forces import grain_forces  # noqa: F401 (a template: hooks.compose binds the scene's)
+from sph_service.engine.hooks import compose, pair_constants, pair_forces
+from sph_service.engine.stepper import pair_store_terms, pair_zero_terms  # noqa: F401 (markers, for hooks.compose)
 from sph_service.engine.integrate import book, kick_drift, kick_relax, kick_structure, max_speed2, store
 from sph_service.engine.kernels import SUPPORT_TOL
 from sph_service.engine.layout import ACC_RELAXATION, ACC_SLOTS, MAX_BOOKS, OK, WCORR_SLOTS, booked_shares
@@ -215,7 +215,7 @@ def make_drivers(spec, parallel: bool) -> dict:
             brho[k] = rho[bsrc[k]]
             bp[k] = p[bsrc[k]]
 
-    GF, PAIR_KEY = pair_forces(spec)  # the stepper's composed force pass (engine/hooks.py)
+    PAIR_KEY = pair_forces(spec)[1]  # the stepper's composed force pass (engine/hooks.py): its key
 
     def d_forces(n, x, v, rho, p, ids, xs, vs, rs, irs, ps, bx, bv, brho, bp, bsrc, bwall, walls, order, dom_lo, dom_hi,
                  near, near_n, nbr_f, consts, a, a_fric, a_diss, a_bnd, books, params, n_fixed, H, flag, rho_max,
@@ -225,13 +225,15 @@ def make_drivers(spec, parallel: bool) -> dict:
         n_bad = 0
         for i in prange(n):
             if PRESSURE:
-                ai0, ai1, ai2, bi0, bi1, bi2, t0, t1, t2 = grain_forces(
+                ai0, ai1, ai2, bi0, bi1, bi2, t0, t1, t2, pq = grain_forces(
                     i, S, x, v, rho, p, ids, xs, vs, rs, irs, ps, bx, bv, brho, bp, bsrc, bwall, walls, order, dom_lo,
-                    dom_hi, near, near_n, nbr_f, books, pair_c, consts,
+                    dom_hi, near, near_n, nbr_f, pair_c, consts,
                 )  # fmt: skip
             else:
                 ai0 = ai1 = ai2 = bi0 = bi1 = bi2 = t0 = t1 = t2 = 0.0
+                pq = pair_zero_terms()
             store(a, i, DIM, t0, t1, t2)
+            pair_store_terms()  # (hooks.compose: the pair terms' sums into their booked shares)
             if BOUNDARY and PRESSURE:
                 store(a_bnd, i, DIM, bi0, bi1, bi2)
             if WC_BOOK >= 0:
@@ -253,8 +255,7 @@ def make_drivers(spec, parallel: bool) -> dict:
                 n_bad += 1
         return n_bad
 
-    d_forces = types.FunctionType(d_forces.__code__, {**d_forces.__globals__, "grain_forces": GF}, d_forces.__name__,
-                                  None, d_forces.__closure__)  # fmt: skip
+    d_forces = compose(d_forces, spec)  # the stepper's composition: grain_forces and its pair-term stores
 
     def d_after_forces(consts, acc, dt, n, x, rho, p, xs, rs, irs, ps, bx, brho, bp, bwall, walls, near, near_n, nbr_f,
                        n_fixed, H, books, params, t, rho0, c2, gamma, H2, inv_hd):  # fmt: skip

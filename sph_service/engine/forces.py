@@ -6,8 +6,9 @@ dissipation, friction, ...) composed in.
 scene, as it writes the time loop, each marker below replaced by the calls of the scene's
 pair terms (registry.PAIR_HOOK; none is named here): per term, three sums set to zero
 before the pair loop, ``q0, q1, q2 = term(<its arguments>)`` added to them for every
-pair, and after the loop the sums stored in the share its effect books (``books[B]``)
-and added to a_i, in registry order. A term's arguments are expressions over the pair's
+pair, and after the loop the sums added to a_i in registry order and returned (the
+time loop stores them in the share each effect books, ``books[B]``: its
+``pair_store_terms()`` marker). A term's arguments are expressions over the pair's
 shared quantities (registry.PAIR_QUANTITIES: g_, gf, e, vdx, inv_den, the velocities,
 grain/boundary, ...) and this function's arrays; their constant parts (``params[P[0]] *
 params[P[2]]``) are evaluated once per call of the time loop, before any loop, and
@@ -33,7 +34,7 @@ from __future__ import annotations
 
 import math
 
-from .integrate import store  # noqa: F401 (the composed stores of the pair terms' sums)
+from . import effects  # noqa: F401 (first: pairs imports effects.mirror_walls, whose package imports pairs)
 from .kernels import kernel_df
 from .pairs import coincident_direction, row3
 
@@ -48,12 +49,13 @@ pair_terms = pair_end_terms = pair_begin_terms
 
 
 def grain_forces(i, S, x, v, rho, p, ids, xs, vs, rs, irs, ps, bx, bv, brho, bp, bsrc, bwall, walls, order, dom_lo,
-                 dom_hi, nbr, nbr_n, nbr_f, books, pair_c, C):  # fmt: skip
+                 dom_hi, nbr, nbr_n, nbr_f, pair_c, C):  # fmt: skip
     """Grain i's pair sums [m/s^2]: (pressure from grains, from boundary particles, a_i
-    = their sum plus every pair term's), three components each; each pair term's own
-    sums stored in its booked share (``books``). S: the stepper's structural constants,
-    C: its numeric ones, ``pair_c`` the pair terms' (tuples: a call with over 30
-    arguments compiles to a star-args call, which numba cannot inline). A template:
+    = their sum plus every pair term's), three components each, then the tuple of the
+    pair terms' own sums (three per term that is on, in registry order: the stepper
+    stores them in their booked shares). S: the stepper's structural constants, C: its
+    numeric ones, ``pair_c`` the pair terms' (tuples: a call with over 30 arguments
+    compiles to a star-args call, which numba cannot inline). A template:
     engine/hooks.pair_forces compiles it for a scene (module docstring)."""
     DIM, VERT, KERNEL, DERIV, BOUNDARY, VEL, VDX, _FRICTION, PAIR_F = S
     m, eps_h2, _mu_hc, inv_h, inv_hd1, d_over_h, tiny2 = C
@@ -147,5 +149,5 @@ def grain_forces(i, S, x, v, rho, p, ids, xs, vs, rs, irs, ps, bx, bv, brho, bp,
             bi1 += gf * e1
             bi2 += gf * e2
         pair_terms()  # hook "pair": each term's share of the pair, added to its sums
-    t0, t1, t2 = pair_end_terms(a0=ai0 + bi0, a1=ai1 + bi1, a2=ai2 + bi2)  # a_i; the sums stored in their shares
-    return ai0, ai1, ai2, bi0, bi1, bi2, t0, t1, t2
+    t0, t1, t2, pq = pair_end_terms(a0=ai0 + bi0, a1=ai1 + bi1, a2=ai2 + bi2)  # a_i, and the terms' sums
+    return ai0, ai1, ai2, bi0, bi1, bi2, t0, t1, t2, pq

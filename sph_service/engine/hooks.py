@@ -21,10 +21,11 @@ effects/__init__.py, "How the stepper composes them".)
 
 Hook "pair" (registry.PAIR_HOOK) is composed the same way into the force pass's pair
 loop: :func:`pair_forces` writes forces.grain_forces for a scene (its three markers:
-the terms' sums, their calls per pair, the stores of the sums into their shares and
-the total a_i), and the time loop calls that function; the constant parts of the
-terms' arguments (over ``params``) are computed by the time loop once per call, at its
-``pair_c = pair_consts_terms()`` marker (:func:`pair_constants_source`).
+the terms' sums, their calls per pair, the total a_i and the tuple of the sums it
+returns), and the time loop calls that function; the constant parts of the terms'
+arguments (over ``params``) are computed by the time loop once per call, at its
+``pair_c = pair_consts_terms()`` marker (:func:`pair_constants_source`), and the sums
+stored into their shares at its ``pair_store_terms()`` marker.
 
 The generated function keeps the original's file name and line numbers (a term's calls
 share its marker's first line; the marker's other lines are left blank), its closure
@@ -53,8 +54,12 @@ from .twins import serial_twin
 
 #: every hook composed into the time loop
 COMPOSED = STEP_HOOKS + (SHARE_HOOK,)
-#: the time loop's marker of the pair terms' constants (``pair_c = pair_consts_terms()``)
+#: the time loop's markers of hook "pair": the terms' constants (``pair_c =
+#: pair_consts_terms()``), their sums where the force pass is off (``pq =
+#: pair_zero_terms()``) and the stores of their sums into their booked shares
+#: (``pair_store_terms()``)
 PAIR_CONSTS = "pair_consts"
+LOOP_PAIR_MARKERS = (PAIR_CONSTS, "pair_zero", "pair_store")
 #: the markers of forces.grain_forces (hook "pair": :func:`pair_forces`)
 PAIR_MARKERS = ("pair_begin", PAIR_HOOK, "pair_end")
 
@@ -232,14 +237,20 @@ def compose(func, spec, serial=False, source=None):
     def replace(hook, site, prefix):
         if hook == PAIR_CONSTS:
             return [prefix + pair_constants_source(spec)]
+        terms = pair_parts(spec)[1]
+        if hook == "pair_zero":
+            return [prefix + "(" + "".join("0.0, " for _ in range(3 * len(terms))) + ")"]
+        if hook == "pair_store":
+            return [f"store(books[{b}], i, DIM, pq[{3 * j}], pq[{3 * j + 1}], pq[{3 * j + 2}])"
+                    for j, (_, _, b) in enumerate(terms) if b >= 0]  # fmt: skip
         return term_calls(hook, *hook_switches(hook, spec), site, prefix)
 
-    text = _factory(func, lines, first, replace, COMPOSED + (PAIR_CONSTS,))
+    text = _factory(func, lines, first, replace, COMPOSED + LOOP_PAIR_MARKERS)
     # the time loop calls the scene's composed force pass (grain_forces, a global)
     return _make(func, text, {**func.__globals__, **term_globals(serial), "grain_forces": pair_forces(spec)[0]})
 
 
-def _checked_source(func, source=None, hooks=COMPOSED + (PAIR_CONSTS,)):
+def _checked_source(func, source=None, hooks=COMPOSED + LOOP_PAIR_MARKERS):
     """(lines, first line) of ``func``'s source (``source``: its file's lines, taken at
     import; default: read now), checked against its compiled code (:func:`_shape`)."""
     first = func.__code__.co_firstlineno
@@ -313,11 +324,17 @@ def _pair_replace(terms):
                 out.append(f"_q{k}_0, _q{k}_1, _q{k}_2 = _hook_pair_{k}({args})")
                 out += [f"_p{k}_{c} += _q{k}_{c}" for c in range(3)]
             return out
-        out = [f"store(books[{b}], i, DIM, _p{k}_0, _p{k}_1, _p{k}_2)" for k, _, b in terms if b >= 0]
-        return out + [prefix + ", ".join(" + ".join([site[f"a{c}"]] + [f"_p{k}_{c}" for k, _, _ in terms])
-                                          for c in range(3))]  # fmt: skip
+        total = [" + ".join([site[f"a{c}"]] + [f"_p{k}_{c}" for k, _, _ in terms]) for c in range(3)]
+        sums = "".join(f"_p{k}_{c}, " for k, _, _ in terms for c in range(3))
+        return [prefix + ", ".join(total) + f", ({sums})"]
 
     return replace
+
+
+@functools.lru_cache(maxsize=1)
+def _forces_template():
+    """(lines, first line) of forces.grain_forces, checked once per process."""
+    return _checked_source(forces.grain_forces, _FORCES_SOURCE, PAIR_MARKERS)
 
 
 @functools.lru_cache(maxsize=None)
@@ -328,7 +345,7 @@ def pair_forces(spec):
     digest of the composed source, its constants and :data:`STAMP`, so that each
     composition is its own cache entry). The stepper closes over ``key`` too."""
     func = forces.grain_forces
-    lines, first = _checked_source(func, _FORCES_SOURCE, PAIR_MARKERS)
+    lines, first = _forces_template()
     consts, terms = pair_parts(spec)
     text = _factory(func, lines, first, _pair_replace(terms), PAIR_MARKERS, ("PAIR_KEY",))
     digest = hashlib.sha256("\n".join((text, *consts, STAMP)).encode()).hexdigest()

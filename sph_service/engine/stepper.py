@@ -95,7 +95,8 @@ def step_terms(**site):
     raise RuntimeError("a hook marker runs only as replaced by engine/hooks.compose")
 
 
-after_density_terms = after_forces_terms = kick_terms = force_share_terms = pair_consts_terms = step_terms
+after_density_terms = after_forces_terms = kick_terms = force_share_terms = step_terms
+pair_consts_terms = pair_zero_terms = pair_store_terms = step_terms
 
 
 @functools.lru_cache(maxsize=None)
@@ -316,17 +317,19 @@ def make_stepper(spec: StepperSpec, parallel: bool = True):
             # grain-grain and grain-boundary pairs share one loop body; they differ in
             # where the neighbour's fields are read and in which sum (a_i vs a_bnd)
             # the pressure force goes to. Hook "pair" (dissipation, friction): composed into
-            # grain_forces (hooks.pair_forces), which stores each term's sums in its share.
+            # grain_forces (hooks.pair_forces), which returns each term's sums (pq).
             n_bad = 0
             for i in prange(n):
                 if PRESSURE:
-                    ai0, ai1, ai2, bi0, bi1, bi2, t0, t1, t2 = grain_forces(
+                    ai0, ai1, ai2, bi0, bi1, bi2, t0, t1, t2, pq = grain_forces(
                         i, STRUCT, x, v, rho, p, ids, xs, vs, rs, irs, ps, bx, bv, brho, bp, bsrc, bwall, walls, order,
-                        dom_lo, dom_hi, near, near_n, nbr_f, books, pair_c, consts,
+                        dom_lo, dom_hi, near, near_n, nbr_f, pair_c, consts,
                     )  # fmt: skip
                 else:
                     ai0 = ai1 = ai2 = bi0 = bi1 = bi2 = t0 = t1 = t2 = 0.0
+                    pq = pair_zero_terms()  # (the same tuple of zeros)
                 store(a, i, DIM, t0, t1, t2)
+                pair_store_terms()  # hook "pair": each term's sums into its booked share
                 if BOUNDARY and PRESSURE:
                     store(a_bnd, i, DIM, bi0, bi1, bi2)
                 # ---- hook "force_share" (wall_correction: its share replaces the paper's pressure)
