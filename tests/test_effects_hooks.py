@@ -358,6 +358,9 @@ def test_pair_terms_are_composed_into_the_force_pass():
     assert len(keys) == 3
     gf, key = hooks.pair_forces(spec)
     assert gf.py_func.__closure__[0].cell_contents == key
+    from numba.core.caching import FunctionCache
+
+    assert isinstance(gf._cache, FunctionCache)  # numba's disk cache (a source file it can locate)
     assert gf.py_func.__code__.co_filename == code.co_filename and gf.py_func.__qualname__ == "grain_forces"
 
 

@@ -1,0 +1,98 @@
+"""CPU-time A/B of the time loop against another commit, for a shared, loaded machine:
+the process's CPU time (``time.process_time``) per particle-step on one thread, which a
+load that takes the core away from the process does not inflate as it does wall time
+(issue 14: the composed pair hook against c3e2e9c's switches, effects/__init__.py).
+
+    python benchmarks/cpu_ab.py --ref c3e2e9c [--rounds 3] [--out FILE]
+
+Scenes (benchmarks/engine.py's builders, 10^4 grains, 2D, composite kernel): the tank at
+rest (``tank``: gravity, pressure, dissipation, walls, bottom row) and the collapsing
+frictional column (``flow``: friction too, the list rebuilt every few steps). One
+round: a fresh process per side (ref, new, new, ref, ...; each side its own
+NUMBA_CACHE_DIR, compiled in its first round), numba on one thread, the best of 5
+calls of ``steps`` steps. Prints and writes JSON with run_metadata (load at start and
+end): each side's best CPU ns per particle-step over the rounds and new / ref.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+
+HERE = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+#: run with PYTHONPATH at the tree under test: prints {scene: cpu ns per particle-step}
+CHILD = """
+import json, sys, time
+sys.path.insert(0, "benchmarks")
+from sph_service.threads import configure_threads
+configure_threads()
+import numba
+numba.set_num_threads(1)
+from engine import build, start
+out = {}
+for scene, flow in (("tank", False), ("flow", True)):
+    sim = build(10_000, 2, 0.1, None, flow)
+    start(sim, flow)
+    steps = int(sys.argv[1])
+    sim.advance_to(1e3, max_steps=2)
+    best = float("inf")
+    for _ in range(5):
+        s0, c0 = sim.step, time.process_time()
+        sim.advance_to(1e3, max_steps=steps)
+        best = min(best, (time.process_time() - c0) / ((sim.step - s0) * sim.n))
+    out[scene] = best * 1e9
+print(json.dumps(out))
+"""
+
+
+def run_side(tree: str, steps: int, cache: str) -> dict:
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "NUMBA_CACHE_DIR")}
+    env.update(PYTHONPATH=tree, NUMBA_CACHE_DIR=cache)
+    out = subprocess.run([sys.executable, "-c", CHILD, str(steps)], cwd=tree, env=env, capture_output=True, text=True,
+                         check=True)  # fmt: skip
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def main(argv=None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--ref", required=True, help="reference commit (checked out under /tmp by benchmarks/_ab.py)")
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--steps", type=int, default=100)
+    ap.add_argument("--out", help="JSON file to write")
+    args = ap.parse_args(argv)
+    sys.path.insert(0, HERE)
+    from benchmarks._ab import trees_and_metadata
+    from sph_service.evidence import finish_metadata
+
+    meta, sides = trees_and_metadata(HERE, args.ref, sys.argv if argv is None else ["benchmarks/cpu_ab.py", *argv])
+    caches = {k: tempfile.mkdtemp(prefix=f"numba_cpu_ab_{k}_") for k in sides}
+    runs: dict[str, list[dict]] = {k: [] for k in sides}
+    order = list(sides)
+    for r in range(args.rounds):
+        for k in order if r % 2 == 0 else order[::-1]:
+            runs[k].append(run_side(sides[k], args.steps, caches[k]))
+            print(k, runs[k][-1], file=sys.stderr)
+    scenes = sorted(runs["new"][0])
+    best = {k: {s: min(r[s] for r in v) for s in scenes} for k, v in runs.items()}
+    res = {"scenes": "benchmarks/engine.py build(10_000, 2D, jitter 0.1): tank (at rest), flow (friction); 1 thread",
+           "steps": args.steps, "ref": args.ref, "runs_cpu_ns_per_particle_step": runs,
+           "best_cpu_ns_per_particle_step": best,
+           "new_over_ref": {s: best["new"][s] / best["ref"][s] for s in scenes},
+           "spread_worst_over_best": {k: {s: max(r[s] for r in v) / best[k][s] for s in scenes}
+                                      for k, v in runs.items()}}  # fmt: skip
+    res["metadata"] = finish_metadata(meta)
+    text = json.dumps(res, indent=1)
+    print(text)
+    if args.out:
+        with open(args.out, "w", encoding="utf-8") as f:
+            f.write(text + "\n")
+    return res
+
+
+if __name__ == "__main__":
+    main()
