@@ -4,6 +4,7 @@ load that takes the core away from the process does not inflate as it does wall 
 (issue 14: the composed pair hook against c3e2e9c's switches, effects/__init__.py).
 
     python benchmarks/cpu_ab.py --ref c3e2e9c [--rounds 3] [--out FILE]
+    python benchmarks/cpu_ab.py --ref c3e2e9c --cold [--rounds 3]   # cold compile, CPU s
 
 Scenes (benchmarks/engine.py's builders, 10^4 grains, 2D, composite kernel): the tank at
 rest (``tank``: gravity, pressure, dissipation, walls, bottom row) and the collapsing
@@ -12,6 +13,11 @@ round: a fresh process per side (ref, new, new, ref, ...; each side its own
 NUMBA_CACHE_DIR, compiled in its first round), numba on one thread, the best of 5
 calls of ``steps`` steps. Prints and writes JSON with run_metadata (load at start and
 end): each side's best CPU ns per particle-step over the rounds and new / ref.
+
+``--cold``: instead, the CPU time (user + system, ``RUSAGE_CHILDREN``) of a process
+with an empty NUMBA_CACHE_DIR that imports, builds ``paper_collapse_rest`` and takes its
+first step (benchmarks/engine.py's ``jit.cold``, in CPU seconds: numba's compiler runs
+on one thread, so a load that takes the core away stretches its wall time only).
 """
 
 from __future__ import annotations
@@ -50,6 +56,29 @@ print(json.dumps(out))
 """
 
 
+#: the cold compile (benchmarks/engine.py's _JIT_CHILD): import, build, first step
+COLD = """
+from sph_service.threads import configure_threads
+configure_threads()
+from sph_service.scene.loading import load_scene
+from sph_service.assembly import build_simulation
+sim = build_simulation(load_scene("paper_collapse_rest"))
+sim.initialise()
+sim.advance_to(1.0, max_steps=1)
+"""
+
+
+def run_cold(tree: str) -> dict:
+    import resource
+
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "NUMBA_CACHE_DIR")}
+    env.update(PYTHONPATH=tree, NUMBA_CACHE_DIR=tempfile.mkdtemp(prefix="numba_cpu_ab_cold_"))
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    subprocess.run([sys.executable, "-c", COLD], cwd=tree, env=env, capture_output=True, text=True, check=True)
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return {"cold_cpu_s": (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)}
+
+
 def run_side(tree: str, steps: int, cache: str) -> dict:
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "NUMBA_CACHE_DIR")}
     env.update(PYTHONPATH=tree, NUMBA_CACHE_DIR=cache)
@@ -63,6 +92,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--ref", required=True, help="reference commit (checked out under /tmp by benchmarks/_ab.py)")
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--steps", type=int, default=100)
+    ap.add_argument("--cold", action="store_true", help="the cold compile's CPU seconds instead")
     ap.add_argument("--out", help="JSON file to write")
     args = ap.parse_args(argv)
     sys.path.insert(0, HERE)
@@ -75,13 +105,13 @@ def main(argv=None) -> dict:
     order = list(sides)
     for r in range(args.rounds):
         for k in order if r % 2 == 0 else order[::-1]:
-            runs[k].append(run_side(sides[k], args.steps, caches[k]))
+            runs[k].append(run_cold(sides[k]) if args.cold else run_side(sides[k], args.steps, caches[k]))
             print(k, runs[k][-1], file=sys.stderr)
     scenes = sorted(runs["new"][0])
     best = {k: {s: min(r[s] for r in v) for s in scenes} for k, v in runs.items()}
-    res = {"scenes": "benchmarks/engine.py build(10_000, 2D, jitter 0.1): tank (at rest), flow (friction); 1 thread",
-           "steps": args.steps, "ref": args.ref, "runs_cpu_ns_per_particle_step": runs,
-           "best_cpu_ns_per_particle_step": best,
+    what = ("paper_collapse_rest: import, build, first step with an empty numba cache (CPU s)" if args.cold else
+            "benchmarks/engine.py build(10_000, 2D, jitter 0.1): tank (at rest), flow (friction); 1 thread")
+    res = {"scenes": what, "steps": args.steps, "ref": args.ref, "runs": runs, "best": best,
            "new_over_ref": {s: best["new"][s] / best["ref"][s] for s in scenes},
            "spread_worst_over_best": {k: {s: max(r[s] for r in v) / best[k][s] for s in scenes}
                                       for k, v in runs.items()}}  # fmt: skip

@@ -76,6 +76,41 @@ the same, specialised to the switches (no branch)       238 / 483    1658, 1929 
 generated source (this)                                 124 / 265    1899 best of 4 vs 2252 (4-5)
 =====================================================  ===========  ==================================
 
+Hook "pair", measured both ways (today's switches: c3e2e9c, where forces.grain_forces
+called dissipation_pair and friction_pair under DISS and FRICTION; composed: generated
+source, this). The machine was shared (2 cores, load 3.3-5.3 throughout), so these are
+provisional; each command reruns them, the quotable ones come from an idle machine:
+
+===============================================  ==========================================  =============
+figure (command; load at start -> end)            composed / switches (best of the rounds)    verdict
+===============================================  ==========================================  =============
+bits: ``benchmarks/engine_bits.py`` (6 scenes)    48 of 48 arrays identical                   identical
+NRT inc/dec, serial stepper, fresh compilation    column_1d 135/274 vs 136/277; friction      no more
+(stepper_refcounts.py's method)                   scene 155/317 vs 157/323; no call left to
+                                                  grain_forces or a pair term (inlined)
+cold compile, CPU s (``cpu_ab.py --cold``,        median 24.2 (23.4-24.7) vs 24.9             same
+3 rounds; 3.9 -> 4.6)                             (22.6-28.4): 1.03 best over best
+cold compile, wall (``engine.py --sizes 1000      0.98 (4.5 -> 5.3), 1.30 (3.3 -> 3.7):       noise
+--threads 1 --repeats 1 --no-column
+--compare-ref c3e2e9c --rounds 2``)              spread 1.7-1.9 per side
+8-grain column, ns per step (``step_cost.py       0.93 (5.0 -> 4.5), 0.90 (3.6 -> 3.3)        not slower
+--ref c3e2e9c --rounds 4``)
+10^4 tank / frictional flow, 1 thread, CPU ns     1.003 / 0.973 (spread 1.10 / 1.04 new,      not slower
+per particle-step (``cpu_ab.py --ref c3e2e9c      1.08 / 1.43 ref)
+--rounds 5``; 4.6 -> 4.9)
+``engine.py --quick --no-jit --compare-ref        10^3..10^5 x 1, 2 threads: 0.98-1.17,       noise (wall
+c3e2e9c --rounds 2`` (3.9 -> 3.6); the paper's    column 1.33 (0.4 s vs 0.5 s); the run      time under
+column                                            before (5.3 -> 4.2, the version below)     load)
+                                                  gave 0.70-0.92 (1 thread; 10^3) and 0.54
+===============================================  ==========================================  =============
+
+A first composition passed the ``books`` tuple into grain_forces, which stored each
+term's sums there itself: the same run gave 1.15 / 1.16 at 2 threads (10^4, 10^5), so
+grain_forces now returns the sums (a tuple) and the time loop stores them
+(``pair_store_terms()``), as the hand-written loop did. Kept: the composed hook (no
+figure measurably slower; the wall-time A/Bs under this load swing by 15-30 % between
+runs in both directions).
+
 Each argument a numba-inlined function receives is a copy (an atomic increment and
 decrement per array and call) that numba's pruning removes only where no call or branch
 separates it from its last use; the structures (~70 arrays) made that ~1 us per step.
