@@ -129,7 +129,8 @@ tangential pair forces.
 
        @njit(cache=True, inline="always")
        def torque_pair(e0, e1, e2, f0, f1, f2, half_d):
-           # -(d/2) e_ij x f_t,ij: grain i's angular acceleration contribution
+           # -(d/2) e_ij x f_t,ij: grain i's angular acceleration contribution (a
+           # contact law: called by the contact pass, engine/contact.py, by name)
            ...
 
        EFFECT = Effect(
@@ -138,7 +139,7 @@ tangential pair forces.
            fields=(Field("omega", ("n", "rot"), "angular velocity [rad/s]", permute=True, state=True),
                    Field("alpha", ("n", "rot"), "angular acceleration [rad/s^2]", state=True)),
            params=(Param("INERTIA", "kg m^2", "moment of inertia of a grain (2/5 m r^2 for a sphere)"),),
-           terms={"pair": torque_pair,
+           terms={"contact_law": torque_pair,
                   "kick": Call("sph_service.engine.contact:spin_kicks", "cont, n, dt, fac, params")},
            booking=(Booking("work_torque", "work of the torques", share=""),),
            reference="sph_service.testing.reference.rotation_reference",
@@ -165,10 +166,12 @@ tangential pair forces.
    term to some variants, e.g. density summation). A per-grain body force (hook
    ``body``, ``term(a, i, params, slot, dim)``; gravity): registry.body_terms composes
    it. A pair term (hook ``pair``, per pair of the force pass) is a Call too, returning
-   grain i's three acceleration components from the pair [m/s^2]: the torque's, say,
-   ``terms={"pair": Call(torque_pair, "e0, e1, e2, ..., params[P[0]]")}``; its sums go to
-   a_i and to the share of its first Booking with one (``share="a_torque"``), with no
-   edit of forces.py (tests/test_effects_hooks.py: a test-only pair term). A force share to be booked needs no code: a Booking with
+   grain i's three acceleration components from the pair [m/s^2] over the pair's names
+   (registry.PAIR_QUANTITIES), e.g. a cohesion law ``terms={"pair": Call(cohesion_pair,
+   "grain, e0, e1, e2, r2, params[P[0]]")}``; its sums go to a_i and to the share of its
+   first Booking with one (``share="a_cohesion"``), with no edit of forces.py
+   (tests/test_effects_hooks.py: a test-only pair term). A force share to be booked
+   needs no code: a Booking with
    ``share="a_<name>"`` is booked by the kick. A contact table keyed by grain ids
    (shape ``("n", K)`` of ids, ``("n", K, "dim")`` of spring elongations, both
    ``permute=True``) survives the neighbour-list rebuild because it is keyed by
