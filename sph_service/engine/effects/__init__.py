@@ -39,9 +39,26 @@ differs from one process to the next: no closures over dispatchers). At the hook
   fac=1.0)``) replaced by the calls of the terms that are on, exactly as a hand-written
   call. Same file, line numbers and closure as the written loop; numba's cache keys the
   result by its bytecode.
+* ``"pair"`` (dissipation, friction), per pair in the force pass: **generated source**
+  too (hooks.pair_forces): forces.grain_forces is a template whose markers (one before
+  the pair loop, one at the accumulation site in it, one after it) become, per term that
+  is on, its three sums, ``q0, q1, q2 = term(<its arguments>)`` added to them per pair,
+  and after the loop the sums stored in the effect's booked share (``books[B]``) and
+  added to a_i in registry order -- the code the hand-written switches (DISS, FRICTION)
+  gave, bit for bit (benchmarks/engine_bits.py: identical to c3e2e9c on all six scenes).
+  A term's arguments are written over the pair's shared quantities
+  (registry.PAIR_QUANTITIES: g_, gf, e0..e2, vdx, inv_den, the velocities, grain or
+  boundary, ...) and grain_forces' arrays (registry.HOOK_NAMES["pair"]); their constant
+  parts over ``params`` (``params[P[0]] * params[P[2]] * params[P[3]]``: dissipation's mu
+  h c_s) are evaluated once per call of the time loop, before any loop, and reach the
+  pair loop in the tuple ``pair_c`` (registry.constant_parts; check_term refuses
+  ``params`` beside a pair quantity). vdx and inv_den are computed, and the boundary
+  particles' velocities read, only where a term that is on uses them (STRUCT's VDX);
+  the velocities only where one uses a velocity (VEL). Each composition is its own
+  numba cache entry: the composed function closes over a digest of its source, and the
+  stepper over the same key.
 * ``"body"`` (gravity): registry.body_terms, a composed njit function, ``inline="always"``,
   switched by a constant tuple (per grain, over plain arrays and scalars only).
-* ``"pair"`` (dissipation, friction): inside forces.grain_forces under its switches.
 
 Measured (serial twin, the 8-grain column of ``python benchmarks/step_cost.py --ref
 6df44f4``: the loop's fixed cost per step; NRT: the atomic reference-count calls in the
@@ -58,6 +75,41 @@ composed njit functions, inline, run-time ``on[k]``     276 / 521    5565, 5893 
 the same, specialised to the switches (no branch)       238 / 483    1658, 1929 vs 1151, 1492 (4.9)
 generated source (this)                                 124 / 265    1899 best of 4 vs 2252 (4-5)
 =====================================================  ===========  ==================================
+
+Hook "pair", measured both ways (today's switches: c3e2e9c, where forces.grain_forces
+called dissipation_pair and friction_pair under DISS and FRICTION; composed: generated
+source, this). The machine was shared (2 cores, load 3.3-5.3 throughout), so these are
+provisional; each command reruns them, the quotable ones come from an idle machine:
+
+===============================================  ==========================================  =============
+figure (command; load at start -> end)            composed / switches (best of the rounds)    verdict
+===============================================  ==========================================  =============
+bits: ``benchmarks/engine_bits.py`` (6 scenes)    48 of 48 arrays identical                   identical
+NRT inc/dec, serial stepper, fresh compilation    column_1d 135/274 vs 136/277; friction      no more
+(stepper_refcounts.py's method)                   scene 155/317 vs 157/323; no call left to
+                                                  grain_forces or a pair term (inlined)
+cold compile, CPU s (``cpu_ab.py --cold``,        median 24.2 (23.4-24.7) vs 24.9             same
+3 rounds; 3.9 -> 4.6)                             (22.6-28.4): 1.03 best over best
+cold compile, wall (``engine.py --sizes 1000      0.98 (4.5 -> 5.3), 1.30 (3.3 -> 3.7):       noise
+--threads 1 --repeats 1 --no-column
+--compare-ref c3e2e9c --rounds 2``)              spread 1.7-1.9 per side
+8-grain column, ns per step (``step_cost.py       0.93 (5.0 -> 4.5), 0.90 (3.6 -> 3.3)        not slower
+--ref c3e2e9c --rounds 4``)
+10^4 tank / frictional flow, 1 thread, CPU ns     1.003 / 0.973 (spread 1.10 / 1.04 new,      not slower
+per particle-step (``cpu_ab.py --ref c3e2e9c      1.08 / 1.43 ref)
+--rounds 5``; 4.6 -> 4.9)
+``engine.py --quick --no-jit --compare-ref        10^3..10^5 x 1, 2 threads: 0.98-1.17,       noise (wall
+c3e2e9c --rounds 2`` (3.9 -> 3.6); the paper's    column 1.33 (0.4 s vs 0.5 s); the run      time under
+column                                            before (5.3 -> 4.2, the version below)     load)
+                                                  gave 0.70-0.92 (1 thread; 10^3) and 0.54
+===============================================  ==========================================  =============
+
+A first composition passed the ``books`` tuple into grain_forces, which stored each
+term's sums there itself: the same run gave 1.15 / 1.16 at 2 threads (10^4, 10^5), so
+grain_forces now returns the sums (a tuple) and the time loop stores them
+(``pair_store_terms()``), as the hand-written loop did. Kept: the composed hook (no
+figure measurably slower; the wall-time A/Bs under this load swing by 15-30 % between
+runs in both directions).
 
 Each argument a numba-inlined function receives is a copy (an atomic increment and
 decrement per array and call) that numba's pruning removes only where no call or branch
@@ -77,7 +129,8 @@ tangential pair forces.
 
        @njit(cache=True, inline="always")
        def torque_pair(e0, e1, e2, f0, f1, f2, half_d):
-           # -(d/2) e_ij x f_t,ij: grain i's angular acceleration contribution
+           # -(d/2) e_ij x f_t,ij: grain i's angular acceleration contribution (a
+           # contact law: called by the contact pass, engine/contact.py, by name)
            ...
 
        EFFECT = Effect(
@@ -86,7 +139,7 @@ tangential pair forces.
            fields=(Field("omega", ("n", "rot"), "angular velocity [rad/s]", permute=True, state=True),
                    Field("alpha", ("n", "rot"), "angular acceleration [rad/s^2]", state=True)),
            params=(Param("INERTIA", "kg m^2", "moment of inertia of a grain (2/5 m r^2 for a sphere)"),),
-           terms={"pair": torque_pair,
+           terms={"contact_law": torque_pair,
                   "kick": Call("sph_service.engine.contact:spin_kicks", "cont, n, dt, fac, params")},
            booking=(Booking("work_torque", "work of the torques", share=""),),
            reference="sph_service.testing.reference.rotation_reference",
@@ -112,8 +165,13 @@ tangential pair forces.
    ``reads``), acc[] slots and booked shares' places as literals; ``term_when`` limits a
    term to some variants, e.g. density summation). A per-grain body force (hook
    ``body``, ``term(a, i, params, slot, dim)``; gravity): registry.body_terms composes
-   it. A pair term (hook ``pair``) still goes into forces.grain_forces under its switch,
-   which returns its sums. A force share to be booked needs no code: a Booking with
+   it. A pair term (hook ``pair``, per pair of the force pass) is a Call too, returning
+   grain i's three acceleration components from the pair [m/s^2] over the pair's names
+   (registry.PAIR_QUANTITIES), e.g. a cohesion law ``terms={"pair": Call(cohesion_pair,
+   "grain, e0, e1, e2, r2, params[P[0]]")}``; its sums go to a_i and to the share of its
+   first Booking with one (``share="a_cohesion"``), with no edit of forces.py
+   (tests/test_effects_hooks.py: a test-only pair term). A force share to be booked
+   needs no code: a Booking with
    ``share="a_<name>"`` is booked by the kick. A contact table keyed by grain ids
    (shape ``("n", K)`` of ids, ``("n", K, "dim")`` of spring elongations, both
    ``permute=True``) survives the neighbour-list rebuild because it is keyed by
