@@ -146,16 +146,19 @@ def make_drivers(spec, parallel: bool) -> dict:
 
     def d_cell_copy(n, order, x, v, xs, vs, pos_of, rebuild, tmp_id, walls, reach, skin):
         ENGINE  # noqa: B018 (the engine's digest, into the closure)
-        for s in prange(n):
-            j = order[s]
-            pos_of[j] = s
-            for k in range(DIM):
-                xs[s, k] = x[j, k]
-            if VEL:
-                for k in range(DIM):
-                    vs[s, k] = v[j, k]
-            if WALLS and rebuild:
-                tmp_id[j] = wall_bits(x, j, walls, reach, VERT, skin)
+        in_order = skin > 0.0  # (the stepper's: xs, vs are x, u themselves)
+        if not in_order or (WALLS and rebuild):
+            for s in prange(n):
+                j = order[s]
+                pos_of[j] = s
+                if not in_order:
+                    for k in range(DIM):
+                        xs[s, k] = x[j, k]
+                    if VEL:
+                        for k in range(DIM):
+                            vs[s, k] = v[j, k]
+                if WALLS and rebuild:
+                    tmp_id[j] = wall_bits(x, j, walls, reach, VERT, skin)
 
     def d_ghosts_made(n, x, v, walls, tmp_id, n_fixed, bx, bv, bsrc, bwall, origin, inv_cell, shape, strides, bcell_of,
                       bcell_start, border):  # fmt: skip
@@ -353,6 +356,8 @@ class PassStep:
         summed = not frozen and not self.cont
         m, h, H, c2, rho0, gamma = self.m, self.h, self.H, self.c2, self.rho0, self.gamma
         vmax2 = max_speed2(sim.v, n)
+        # with a skin the grains are in cell order: the stepper's xs, vs are x, u (stepper.py)
+        xs, vs = (sim.x, sim.v) if skin > 0.0 else (sim._xs, sim._vs)
         for _ in range(k):
             t0 = clock()
             dt = float(p[st.P_CU] * self.d / (self.c + math.sqrt(vmax2)))
@@ -370,7 +375,7 @@ class PassStep:
                 if step % sim.spec.reorder_interval == 0 or skin > 0.0:
                     D["permute"](n, perm_f, perm_i, sim._tmp_f, sim._tmp_i, sim.order)
                     marks.append(("permute", marks[-1][2], clock()))
-            D["cell_copy"](n, sim.order, sim.x, sim.v, sim._xs, sim._vs, sim._pos_of, rebuild, sim.tmp_id, sim.walls,
+            D["cell_copy"](n, sim.order, sim.x, sim.v, xs, vs, sim._pos_of, rebuild, sim.tmp_id, sim.walls,
                            H + skin, skin)  # fmt: skip
             marks.append(("cell_copy", marks[-1][2], clock()))
             n_fixed = sim.n_fixed
@@ -382,7 +387,7 @@ class PassStep:
             else:
                 n_b = int(sim._lstate[LS_NB])
             if sim.spec.pressure and rebuild:
-                most = D["list"](n, sim.order, sim.cell_of, sim._xs, sim.bx, offsets, sim.cell_start, sim.bcell_start,
+                most = D["list"](n, sim.order, sim.cell_of, xs, sim.bx, offsets, sim.cell_start, sim.bcell_start,
                                  sim.border, R2, sim._nbr, sim._nbr_n, sim._lstate, sim.x, sim._x_ref, sim.walls,
                                  sim._wall_ref, n_b)  # fmt: skip
                 if most > sim._nbr.shape[1]:
@@ -391,7 +396,7 @@ class PassStep:
             D["update_ghosts"](sim.x, sim.v, sim.walls, H, n_fixed, n_b, sim.bx, sim.bv, sim.bsrc, sim.bwall, far)
             marks.append(("boundary", marks[-1][2], clock()))
             if sim.spec.pressure:
-                D["density"](n, sim.order, sim._xs, sim.bx, sim._nbr, sim._nbr_n, sim._near, sim._near_n, sim._nbr_f,
+                D["density"](n, sim.order, xs, sim.bx, sim._nbr, sim._nbr_n, sim._near, sim._near_n, sim._nbr_f,
                              sim._nbr_w, summed, self.pconsts, m, self.inv_hd, rho0, c2, gamma, sim.rho, sim.p,
                              sim._rs, sim._irs, sim._ps)  # fmt: skip
                 marks.append(("density", marks[-1][2], clock()))
@@ -407,13 +412,13 @@ class PassStep:
             if self.cont:
                 D["cont_memory"](n, m, h, sim.cont_t, sim._irs, sim.order, sim._near, sim._near_n, sim._nbr_w, sim.brho)
                 marks.append(("continuity", marks[-1][2], clock()))
-            n_bad = D["forces"](n, sim.x, sim.v, sim.rho, sim.p, sim.ids, sim._xs, sim._vs, sim._rs, sim._irs, sim._ps,
+            n_bad = D["forces"](n, sim.x, sim.v, sim.rho, sim.p, sim.ids, xs, vs, sim._rs, sim._irs, sim._ps,
                                 sim.bx, sim.bv, sim.brho, sim.bp, sim.bsrc, sim.bwall, sim.walls, sim.order,
                                 sim.dom_lo, sim.dom_hi, sim._near, sim._near_n, sim._nbr_f, self.consts, sim.a,
                                 sim.a_fric, sim.a_diss, sim.a_bnd, books, p, n_fixed, H, sim._flag,
                                 p[st.P_RHO_MAX])  # fmt: skip
             marks.append(("forces", marks[-1][2], clock()))
-            D["after_forces"](self.consts, sim.acc, dt, n, sim.x, sim.rho, sim.p, sim._xs, sim._rs, sim._irs, sim._ps,
+            D["after_forces"](self.consts, sim.acc, dt, n, sim.x, sim.rho, sim.p, xs, sim._rs, sim._irs, sim._ps,
                               sim.bx, sim.brho, sim.bp, sim.bwall, sim.walls, sim._near, sim._near_n, sim._nbr_f,
                               n_fixed, H, books, p, t, rho0, c2, gamma, self.H2, self.inv_hd)  # fmt: skip
             marks.append(("boundary", marks[-1][2], clock()))

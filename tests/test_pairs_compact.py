@@ -115,7 +115,7 @@ def test_compact_pair_values_match_the_kernel_formulas():
         got = listed_keys(sim, i)
         assert set(got) == expected[i], i
         for c, s in got.values():
-            xj = sim._xs[s] if s >= 0 else sim.bx[-1 - s]
+            xj = x[sim.order[s]] if s >= 0 else sim.bx[-1 - s]
             q = math.sqrt(((x[i] - xj) ** 2).sum()) / h
             f_ref = kernel_df_over_q.py_func(kind, deriv, dim, q, doh) / h ** (dim + 2)
             w_ref = continuity_kernel_reference(kind, deriv, dim, q, doh)

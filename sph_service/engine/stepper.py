@@ -188,6 +188,12 @@ def make_stepper(spec: StepperSpec, parallel: bool = True):
         # pairs.pair_sums, with the compact list's radius^2 (a little beyond every support test)
         pconsts = (H2, inv_h, inv_h2, d_over_h, inv_hd1 * inv_h, h, H * H * (1.0 + 4.0 * SUPPORT_TOL))
         skin = lstate[LS_SKIN]  # the neighbour list's skin [m] (neighbours.py)
+        # with a skin every rebuild permutes the grains into cell order (order[s] = s
+        # from the first step on): the cell-ordered copies are the arrays themselves
+        in_order = skin > 0.0
+        if in_order:
+            xs = x
+            vs = v
         R2 = (H + skin) ** 2 * (1.0 + 2.0 * SUPPORT_TOL)  # its radius, squared
         far = dom_lo.min() - 4.0 * (H + skin)  # an inactive ghost's coordinates (out of reach)
         disp2 = 0.0
@@ -243,17 +249,20 @@ def make_stepper(spec: StepperSpec, parallel: bool = True):
             # ---- the grains' positions (and velocities) in cell order -----------
             # The neighbour loops then read contiguous memory. At a rebuild the same
             # pass marks which walls each grain is within H + skin of (a bit per wall,
-            # into the tmp_id scratch), for the ghosts below.
-            for s in prange(n):
-                j = order[s]
-                pos_of[j] = s
-                for k in range(DIM):
-                    xs[s, k] = x[j, k]
-                if VEL:
-                    for k in range(DIM):
-                        vs[s, k] = v[j, k]
-                if WALLS and rebuild:
-                    tmp_id[j] = wall_bits(x, j, walls, H + skin, VERT, skin)
+            # into the tmp_id scratch), for the ghosts below. With a skin the grains
+            # themselves are in cell order (order[s] = s): xs, vs are x, u (above).
+            if not in_order or (WALLS and rebuild):
+                for s in prange(n):
+                    j = order[s]
+                    pos_of[j] = s
+                    if not in_order:
+                        for k in range(DIM):
+                            xs[s, k] = x[j, k]
+                        if VEL:
+                            for k in range(DIM):
+                                vs[s, k] = v[j, k]
+                    if WALLS and rebuild:
+                        tmp_id[j] = wall_bits(x, j, walls, H + skin, VERT, skin)
             # ---- mirror ghosts: made at a rebuild for the grains within H + skin of
             # an active wall, each step at their grains' mirror images (or out of
             # reach, effects/mirror_walls.update_ghosts) ----------------------------
