@@ -73,7 +73,7 @@ from sph_service.engine.layout import ACC_RELAXATION, ACC_SLOTS, MAX_BOOKS, OK, 
 from sph_service.engine.numba_cache import engine_digest
 from sph_service.engine.neighbours import (LS_NB, LS_SKIN, build_cell_list, cell_index, mark_rebuilt, needs_rebuild,
                                            permute_rows, permute_rows_serial, sort_into_cells)  # fmt: skip
-from sph_service.engine.pairs import list_neighbours, pair_sums, pair_sums_serial
+from sph_service.engine.pairs import compact_arrays, list_neighbours, most_listed, pair_sums, pair_sums_serial
 from sph_service.engine.twins import renamed_serial
 
 #: tolerated |sum of the passes / step - 1| before the output flags the figures
@@ -338,6 +338,7 @@ class PassStep:
         self.rho0, self.gamma, self.c2 = float(p[st.P_RHO0]), float(p[st.P_GAMMA]), self.c * self.c
         self.consts, self.pconsts, self.inv_hd, self.H2 = self.D["consts"](p)
         self.cont = st.stores_pair_wc(spec)
+        self.pair_values = st.pass_structure(spec)[1][3:]  # (PAIR_F, CONT): which compact arrays are kept
         self.calls = {k: 0 for k in PASSES}
 
     def steps(self, k: int, timed: dict | None = None, clock=time.perf_counter) -> None:
@@ -392,6 +393,9 @@ class PassStep:
                                  sim._wall_ref, n_b)  # fmt: skip
                 if most > sim._nbr.shape[1]:
                     raise RuntimeError("PassStep: the neighbour list overflowed (let the time loop grow it first)")
+                # the compact arrays as wide as the list's longest row (as the stepper's)
+                sim._near, sim._nbr_f, sim._nbr_w = compact_arrays(sim._near, sim._nbr_f, sim._nbr_w, n,
+                                                                   most_listed(sim._nbr_n), *self.pair_values)  # fmt: skip
                 marks.append(("list_build", marks[-1][2], clock()))
             D["update_ghosts"](sim.x, sim.v, sim.walls, H, n_fixed, n_b, sim.bx, sim.bv, sim.bsrc, sim.bwall, far)
             marks.append(("boundary", marks[-1][2], clock()))

@@ -324,13 +324,13 @@ def test_neighbour_list_overflow_grows_and_changes_nothing(wide):
                                 geometry__channel_length=0.2)  # fmt: skip
     a = sim_of("paper_collapse", **kw)
     b = sim_of("paper_collapse", **kw)
-    assert (b._nbr_f.shape == b._nbr.shape) == wide
+    assert (b._nbr_f.shape[0] == b.n) == wide
     b._nbr = np.zeros((b.n, 1), dtype=np.int32)
     a.advance_to(1.0, max_steps=40)
     b.advance_to(1.0, max_steps=40)
     assert b._nbr.shape[1] > 1  # the caller kept the size the stepper needed
-    if wide:
-        assert b._nbr_f.shape == b._nbr.shape
+    if wide:  # (the compact arrays: as wide as the list's longest row, pairs.compact_arrays)
+        assert b._nbr_f.shape == b._near.shape and b._near.shape[1] >= b._nbr_n.max()
     for k in ("x", "v", "rho", "p", "a", "ids"):
         np.testing.assert_array_equal(getattr(a, k), getattr(b, k))
 

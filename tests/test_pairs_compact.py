@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from sph_service.engine import stepper as st
+from sph_service.engine import pairs  # (after the stepper: pairs alone imports the effects circularly)
 from sph_service.engine.kernels import kernel_df_over_q
 from sph_service.testing.reference import continuity_kernel_reference, ghosts_reference
 
@@ -101,7 +102,7 @@ def test_compact_pair_values_match_the_kernel_formulas():
     ulp of r is amplified: measured 3.5e-12 relative at 1e-5 of the value at q = 0."""
     sim = sim_of("paper_collapse", **WIDE_CONT)
     sim.advance_to(1.0, max_steps=60)
-    assert sim._nbr_f.shape == sim._nbr.shape and sim._nbr_w.shape == sim._nbr.shape
+    assert sim._nbr_f.shape == sim._near.shape and sim._nbr_w.shape == sim._near.shape
     p = sim.params
     h, dim, doh = float(p[st.P_H]), sim.dim, float(p[st.P_D] / p[st.P_H])
     kind, deriv = sim.spec.kernel, sim.spec.derivative
@@ -123,3 +124,26 @@ def test_compact_pair_values_match_the_kernel_formulas():
             assert sim._nbr_w[i, c] == pytest.approx(w_ref, rel=1e-12, abs=1e-13 * w_scale)
             checked += 1
     assert checked > 10 * sim.n
+
+
+@pytest.mark.parametrize("steps", [60, 700])  # gate closed; gate removed, grains falling (rows grow)
+def test_compact_arrays_as_wide_as_the_longest_row(steps):
+    """pairs.compact_arrays: the compact arrays start empty and the stepper widens them
+    at its list builds to 1.5 x the list's longest row (the Simulation keeps that width);
+    they are narrower than the list's capacity (its rows hold a grain's candidates) and
+    the run is bit-identical to one whose compact arrays are as wide as that capacity
+    (the layout before: every compact entry has its slot either way)."""
+    a = sim_of("paper_collapse", **WIDE_CONT)
+    b = sim_of("paper_collapse", **WIDE_CONT)
+    assert a._near.shape == (a.n, 0)
+    b._pair_arrays(b._nbr.shape[1])
+    a.advance_to(1.0, max_steps=steps)
+    b.advance_to(1.0, max_steps=steps)
+    assert b._near.shape == b._nbr.shape
+    longest = int(a._nbr_n.max())
+    assert pairs.most_listed(a._nbr_n) == longest
+    assert longest <= a._near.shape[1] < a._nbr.shape[1]
+    assert a._nbr_f.shape == a._near.shape and a._nbr_w.shape == a._near.shape
+    for k in ("x", "v", "rho", "p", "a", "ids", "_nbr_n", "_near_n"):
+        np.testing.assert_array_equal(getattr(a, k), getattr(b, k), err_msg=k)
+    assert a.energy() == b.energy()

@@ -94,6 +94,35 @@ def list_neighbours(S, si, ci, xs, bx, offsets, cell_start, bcell_start, border,
     return n_cand, cnt
 
 
+@njit(cache=True)
+def most_listed(nbr_n):
+    """The longest row of the neighbour list (entries within H + skin; 0 when empty)."""
+    most = 0
+    for i in range(nbr_n.shape[0]):
+        most = max(most, nbr_n[i])
+    return most
+
+
+@njit(cache=True)
+def compact_arrays(near, nbr_f, nbr_w, rows, listed, pair_f, cont):
+    """The step's compact arrays (``near``; ``nbr_f`` with ``pair_f``, ``nbr_w`` with
+    ``cont``: :func:`pair_sums`) with ``rows`` rows and room for ``listed`` entries a row
+    (the longest row of the neighbour list: :func:`pair_sums` writes entry c <= k of a
+    row while it walks the list's entry k), made anew (1.5 x that) where they have
+    less. They are only as wide as the list's rows are long, not as its capacity (which
+    holds a grain's candidates: 28 in the 2D tank at skin 0.2 d, against 6 listed), so
+    the passes over them read one cache line per grain where they read two."""
+    w = near.shape[1]
+    if near.shape[0] != rows or w < listed:
+        w = listed + listed // 2
+        near = np.empty((rows, w), dtype=np.int32)
+    if pair_f and (nbr_f.shape[0] != rows or nbr_f.shape[1] < w):
+        nbr_f = np.empty((rows, w), dtype=np.float64)
+    if cont and (nbr_w.shape[0] != rows or nbr_w.shape[1] < w):
+        nbr_w = np.empty((rows, w), dtype=np.float64)
+    return near, nbr_f, nbr_w
+
+
 def pair_sums(S, n, order, xs, bx, nbr, nbr_n, near, near_n, nbr_f, nbr_w, summed, s_w0, C, m, inv_hd, rho0, c2, gamma,
               rho, p, rs, irs, ps):  # fmt: skip
     """The density pass: per grain (cell position si, grain i = order[si], at xs[si]),

@@ -26,8 +26,7 @@ from .observer import Frame, Wall
 #: with a new list (results then differ by round-off from the run that wrote it)
 #: 6: acc[] holds the pair form's and the gate removal's bookings (effects/pressure.py,
 #: effects/gate.py): the slots after them moved
-#: 7: acc[] holds the wall sites' bookings (effects/mirror_walls.py): the slots after
-#: them moved
+#: 7: acc[] holds the wall sites' bookings (effects/mirror_walls.py): the slots after them moved
 STATE_VERSION = 7
 #: the last version without the neighbour list: loaded with a list built anew
 LIST_FREE_VERSION = 4
@@ -203,14 +202,14 @@ class Simulation:
         """How many times the neighbour list was built (a diagnostic)."""
         return int(self._lstate[LS_BUILDS])
 
-    def _pair_arrays(self):
-        """The per-step arrays beside the list, its shape: the compact list of the pairs
-        within H (pairs.pair_sums; made anew every step, not state), and its pairs' values:
-        (dW/dr)/r of the wide kernels (density pass to force pass), W_c of density by
-        continuity (to both its passes)."""
-        self._near = np.zeros(self._nbr.shape, dtype=np.int32)
-        self._nbr_f = np.zeros(self._nbr.shape if st.stores_pair_gradients(self.spec) else (0, 0), dtype=np.float64)
-        self._nbr_w = np.zeros(self._nbr.shape if st.stores_pair_wc(self.spec) else (0, 0), dtype=np.float64)
+    def _pair_arrays(self, width: int = 0):
+        """The compact list of the pairs within H (pairs.pair_sums; per step, not state) and
+        its pairs' (dW/dr)/r (wide kernels), W_c (continuity); ``width`` entries a row (the
+        stepper widens them to the list's longest row, :meth:`_call` keeps that)."""
+        shape = (self._nbr.shape[0], int(width))
+        self._near = np.zeros(shape, dtype=np.int32)
+        self._nbr_f = np.zeros(shape if st.stores_pair_gradients(self.spec) else (0, 0), dtype=np.float64)
+        self._nbr_w = np.zeros(shape if st.stores_pair_wc(self.spec) else (0, 0), dtype=np.float64)
 
     def _permuted(self):
         """What travels with the grains into cell order: (n, k) views of x, u and the
@@ -271,6 +270,8 @@ class Simulation:
             self._nbr = np.zeros((self._nbr.shape[0], int(self.status[4])), dtype=np.int32)
             self._pair_arrays()
             self._lstate[LS_VALID] = 0.0
+        elif self._nbr_n.size and self._nbr_n.max() > self._near.shape[1]:  # (pairs.compact_arrays)
+            self._pair_arrays(int(self._nbr_n.max()) * 3 // 2)
         return code
 
     def _grow_contacts(self):

@@ -56,7 +56,7 @@ from .kernels import SUPPORT_TOL, kernel_f_q2
 from .layout import *  # noqa: F401,F403 (P_*, ACC_*, status codes, StepperSpec: importable from here)
 from .neighbours import LS_NB, LS_SKIN, build_cell_list, cell_index, mark_rebuilt, max_displacement2, needs_rebuild
 from .neighbours import permute_rows, permute_rows_serial, sort_into_cells
-from .pairs import list_neighbours, pair_sums, pair_sums_serial
+from .pairs import compact_arrays, list_neighbours, most_listed, pair_sums, pair_sums_serial
 from .twins import renamed_serial
 
 
@@ -179,12 +179,8 @@ def make_stepper(spec: StepperSpec, parallel: bool = True):
         n_b = n_fixed
         status[0] = OK
         status[4] = nbr.shape[1]
-        if PRESSURE and (near.shape[0] != nbr.shape[0] or near.shape[1] < nbr.shape[1]):
-            near = np.empty((nbr.shape[0], nbr.shape[1]), dtype=np.int32)
-        if PAIR_F and (nbr_f.shape[0] != nbr.shape[0] or nbr_f.shape[1] < nbr.shape[1]):
-            nbr_f = np.empty((nbr.shape[0], nbr.shape[1]), dtype=np.float64)
-        if CONT and (nbr_w.shape[0] != nbr.shape[0] or nbr_w.shape[1] < nbr.shape[1]):
-            nbr_w = np.empty((nbr.shape[0], nbr.shape[1]), dtype=np.float64)
+        if PRESSURE:  # the compact arrays: as wide as the list's longest row (pairs.compact_arrays)
+            near, nbr_f, nbr_w = compact_arrays(near, nbr_f, nbr_w, nbr.shape[0], most_listed(nbr_n), PAIR_F, CONT)
         # pairs.pair_sums, with the compact list's radius^2 (a little beyond every support test)
         pconsts = (H2, inv_h, inv_h2, d_over_h, inv_hd1 * inv_h, h, H * H * (1.0 + 4.0 * SUPPORT_TOL))
         skin = lstate[LS_SKIN]  # the neighbour list's skin [m] (neighbours.py)
@@ -281,21 +277,19 @@ def make_stepper(spec: StepperSpec, parallel: bool = True):
                 while True:
                     cap = nbr.shape[1]
                     most = 0
+                    listed = 0
                     for si in prange(n):
                         i = order[si]
                         n_cand, cnt = list_neighbours(LSTRUCT, si, cell_of[i], xs, bx, offsets, cell_start, bcell_start,
                                                       border, R2, nbr, i)  # fmt: skip
                         most = max(most, n_cand)
+                        listed = max(listed, cnt)
                         nbr_n[i] = cnt
                     if most <= cap:
                         break
                     nbr = np.empty((nbr.shape[0], most + most // 2), dtype=np.int32)
-                    near = np.empty((nbr.shape[0], nbr.shape[1]), dtype=np.int32)
-                    if PAIR_F:
-                        nbr_f = np.empty((nbr.shape[0], nbr.shape[1]), dtype=np.float64)
-                    if CONT:
-                        nbr_w = np.empty((nbr.shape[0], nbr.shape[1]), dtype=np.float64)
                     status[4] = nbr.shape[1]
+                near, nbr_f, nbr_w = compact_arrays(near, nbr_f, nbr_w, nbr.shape[0], listed, PAIR_F, CONT)
                 mark_rebuilt(lstate, x, x_ref, walls, wall_ref, n_b)
             if WALLS:
                 update_ghosts(x, v, walls, H, VERT, n_fixed, n_b, bx, bv, bsrc, bwall, far, params[P_WALL_SITES])
