@@ -227,10 +227,13 @@ def run_scene(
 
     def emit():
         nonlocal frames
-        sc = frame_scalars(sim)
-        fr = sim.frame(sc)
-        for o in observers:
-            o.on_frame(fr)
+        if observers:
+            sc = frame_scalars(sim)
+            fr = sim.frame(sc)
+            for o in observers:
+                o.on_frame(fr)
+        else:  # no frame to build: the loop below reads the kinetic energy only
+            sc = {"kinetic_energy": sim.energy()["kinetic"]}
         frames += 1
         return sc
 

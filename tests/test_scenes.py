@@ -108,6 +108,42 @@ def test_collapse_metrics_of_resting_variant():
     assert m["energy"]["kinetic"] < 1e-3
 
 
+class _FrameCount:
+    """An observer that counts the frames it is given (and the kinetic energy of each)."""
+
+    def __init__(self):
+        self.kinetic = []
+
+    def on_start(self, info):
+        pass
+
+    def on_frame(self, frame):
+        self.kinetic.append(frame.scalars["kinetic_energy"])
+
+    def on_log(self, time, level, message):
+        pass
+
+    def on_end(self, status, metrics):
+        pass
+
+
+def test_run_without_observers_is_the_same_run():
+    """runner.run_scene builds no frame when nothing observes the run (the rest test reads
+    the kinetic energy only): the same frames, steps, rest time and final state, bit for
+    bit, as the run with an observer."""
+    scene = load_scene("paper_collapse_rest")
+    plain, seen = build_simulation(scene), build_simulation(scene)
+    counter = _FrameCount()
+    a = run_scene(scene, sim=plain)
+    b = run_scene(scene, [counter], sim=seen)
+    assert a.metrics["came_to_rest"] and b.metrics["came_to_rest"]
+    for key in ("steps", "time_to_rest", "runout_front"):
+        assert a.metrics[key] == b.metrics[key], key
+    assert a.frames == b.frames == len(counter.kinetic) > 10
+    np.testing.assert_array_equal(plain.x, seen.x)
+    assert counter.kinetic[-1] == plain.energy()["kinetic"]
+
+
 def test_hydrostatic_check_report(tmp_path):
     from sph_service.checks.hydrostatic import hydrostatic_check
 
