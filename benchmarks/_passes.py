@@ -359,6 +359,7 @@ class PassStep:
         vmax2 = max_speed2(sim.v, n)
         # with a skin the grains are in cell order: the stepper's xs, vs are x, u (stepper.py)
         xs, vs = (sim.x, sim.v) if skin > 0.0 else (sim._xs, sim._vs)
+        rs, ps = (sim.rho, sim.p) if skin > 0.0 else (sim._rs, sim._ps)
         for _ in range(k):
             t0 = clock()
             dt = float(p[st.P_CU] * self.d / (self.c + math.sqrt(vmax2)))
@@ -402,10 +403,10 @@ class PassStep:
             if sim.spec.pressure:
                 D["density"](n, sim.order, xs, sim.bx, sim._nbr, sim._nbr_n, sim._near, sim._near_n, sim._nbr_f,
                              sim._nbr_w, summed, self.pconsts, m, self.inv_hd, rho0, c2, gamma, sim.rho, sim.p,
-                             sim._rs, sim._irs, sim._ps)  # fmt: skip
+                             rs, sim._irs, ps)  # fmt: skip
                 marks.append(("density", marks[-1][2], clock()))
                 if self.cont and not frozen:
-                    D["cont_density"](n, m, h, rho0, c2, gamma, sim.rho, sim.p, sim.cont_t, sim._rs, sim._irs, sim._ps,
+                    D["cont_density"](n, m, h, rho0, c2, gamma, sim.rho, sim.p, sim.cont_t, rs, sim._irs, ps,
                                       sim.tmp_sca, sim.order, sim._near, sim._near_n, sim._nbr_w, sim.brho, sim.bsrc,
                                       n_fixed, n_b)  # fmt: skip
                     marks.append(("continuity", marks[-1][2], clock()))
@@ -416,13 +417,13 @@ class PassStep:
             if self.cont:
                 D["cont_memory"](n, m, h, sim.cont_t, sim._irs, sim.order, sim._near, sim._near_n, sim._nbr_w, sim.brho)
                 marks.append(("continuity", marks[-1][2], clock()))
-            n_bad = D["forces"](n, sim.x, sim.v, sim.rho, sim.p, sim.ids, xs, vs, sim._rs, sim._irs, sim._ps,
+            n_bad = D["forces"](n, sim.x, sim.v, sim.rho, sim.p, sim.ids, xs, vs, rs, sim._irs, ps,
                                 sim.bx, sim.bv, sim.brho, sim.bp, sim.bsrc, sim.bwall, sim.walls, sim.order,
                                 sim.dom_lo, sim.dom_hi, sim._near, sim._near_n, sim._nbr_f, self.consts, sim.a,
                                 sim.a_fric, sim.a_diss, sim.a_bnd, books, p, n_fixed, H, sim._flag,
                                 p[st.P_RHO_MAX])  # fmt: skip
             marks.append(("forces", marks[-1][2], clock()))
-            D["after_forces"](self.consts, sim.acc, dt, n, sim.x, sim.rho, sim.p, xs, sim._rs, sim._irs, sim._ps,
+            D["after_forces"](self.consts, sim.acc, dt, n, sim.x, sim.rho, sim.p, xs, rs, sim._irs, ps,
                               sim.bx, sim.brho, sim.bp, sim.bwall, sim.walls, sim._near, sim._near_n, sim._nbr_f,
                               n_fixed, H, books, p, t, rho0, c2, gamma, self.H2, self.inv_hd)  # fmt: skip
             marks.append(("boundary", marks[-1][2], clock()))

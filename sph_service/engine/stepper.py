@@ -186,10 +186,13 @@ def make_stepper(spec: StepperSpec, parallel: bool = True):
         skin = lstate[LS_SKIN]  # the neighbour list's skin [m] (neighbours.py)
         # with a skin every rebuild permutes the grains into cell order (order[s] = s
         # from the first step on): the cell-ordered copies are the arrays themselves
+        # (the density passes' rs[s] = rho[s], ps[s] = p[s] then store the same value)
         in_order = skin > 0.0
         if in_order:
             xs = x
             vs = v
+            rs = rho
+            ps = p
         R2 = (H + skin) ** 2 * (1.0 + 2.0 * SUPPORT_TOL)  # its radius, squared
         far = dom_lo.min() - 4.0 * (H + skin)  # an inactive ghost's coordinates (out of reach)
         disp2 = 0.0
