@@ -1,0 +1,29 @@
+"""benchmarks/serial_crossover.py (where simulation.SERIAL_BELOW should lie): its two runs
+of a tank, the stepper's serial twin and its parallel compilation, make the same steps.
+Both loop over the grains with the same per-grain sums in the same order (only the
+bookings' reductions, acc[], are summed in another order), so their positions and
+velocities after the timed steps must be identical bit for bit; the benchmark reports
+that (``same_state``) beside its timings, and its tank has the size it was asked for."""
+
+import os
+import sys
+
+import numba
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks"))
+import serial_crossover  # noqa: E402
+
+
+def test_tank_shape_holds_about_n_grains():
+    for n in (500, 1000, 4000, 16000):
+        per_layer, layers = serial_crossover.tank_shape(n)
+        assert abs(per_layer * layers - n) <= per_layer, (n, per_layer, layers)  # within one layer
+    assert serial_crossover.tank_shape(1000) == (40, 25)  # engine.py's 10^3 tank
+
+
+def test_serial_twin_and_parallel_loop_make_the_same_steps():
+    threads = min(2, numba.config.NUMBA_NUM_THREADS)
+    row = serial_crossover.crossover(120, threads, rounds=2, steps=20)
+    assert row["same_state"]
+    assert 100 <= row["n"] <= 140 and row["threads"] == threads and row["steps_per_round"] == 20
+    assert row["ns_per_particle_step_serial"] > 0 and row["ns_per_particle_step_parallel"] > 0
