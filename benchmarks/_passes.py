@@ -23,8 +23,8 @@ than the step's. The mended split, 10^4-grain tank, 1 thread, ``--clock cpu``, l
 Passes (the keys of ``ns_per_particle_step``):
 
 * each step: ``kick_drift`` (the walls' and gate's move, integrate.kick_drift with its
-  bookings, the rebuild test), ``cell_copy`` (x, u into cell order; at a rebuild the walls'
-  bits), ``density`` (pairs.pair_sums: the sum (10) or, with continuity, the pair W_c and
+  bookings, the rebuild test), ``cell_copy`` (x, u into cell order, at skin 0 only: with a skin
+  the grains are in cell order; at a rebuild the walls' bits), ``density`` (pairs.pair_sums: the sum (10) or, with continuity, the pair W_c and
   the compact list), ``continuity`` (its two passes), ``forces`` (the force loop of the
   stepper: forces.grain_forces, the stores, body forces, divergence checks),
   ``boundary`` (ghosts follow their grains, the bottom row's fit, the ghosts' densities,

@@ -146,7 +146,8 @@ def pair_sums(S, n, order, xs, bx, nbr, nbr_n, near, near_n, nbr_f, nbr_w, summe
       W_c = that / h^D) of the compact entry c, for both continuity passes.
 
     Every entry is written and the count grows only for those inside (branch-free:
-    ``near`` has the list's shape, so it has room). Pairs beyond the support add zero
+    ``near`` is as wide as the list's longest row, :func:`compact_arrays`, so it has
+    room). Pairs beyond the support add zero
     to the density: the compact kernels' W is selected by r^2 <= H2 (branch-free), the
     wide kernels vanish there.
 
