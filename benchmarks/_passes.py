@@ -23,8 +23,8 @@ than the step's. The mended split, 10^4-grain tank, 1 thread, ``--clock cpu``, l
 Passes (the keys of ``ns_per_particle_step``):
 
 * each step: ``kick_drift`` (the walls' and gate's move, integrate.kick_drift with its
-  bookings, the rebuild test), ``cell_copy`` (x, u into cell order; at a rebuild the walls'
-  bits), ``density`` (pairs.pair_sums: the sum (10) or, with continuity, the pair W_c and
+  bookings, the rebuild test), ``cell_copy`` (x, u into cell order, at skin 0 only: with a skin
+  the grains are in cell order; at a rebuild the walls' bits), ``density`` (pairs.pair_sums: the sum (10) or, with continuity, the pair W_c and
   the compact list), ``continuity`` (its two passes), ``forces`` (the force loop of the
   stepper: forces.grain_forces, the stores, body forces, divergence checks),
   ``boundary`` (ghosts follow their grains, the bottom row's fit, the ghosts' densities,
@@ -75,7 +75,7 @@ from sph_service.engine.layout import ACC_RELAXATION, ACC_SLOTS, MAX_BOOKS, OK, 
 from sph_service.engine.numba_cache import engine_digest
 from sph_service.engine.neighbours import (LS_NB, LS_SKIN, build_cell_list, cell_index, mark_rebuilt, needs_rebuild,
                                            permute_rows, permute_rows_serial, sort_into_cells)  # fmt: skip
-from sph_service.engine.pairs import list_neighbours, pair_sums, pair_sums_serial
+from sph_service.engine.pairs import compact_arrays, list_neighbours, most_listed, pair_sums, pair_sums_serial
 from sph_service.engine.twins import renamed_serial
 
 #: tolerated |sum of the passes / step - 1| before the output flags the figures
@@ -148,16 +148,19 @@ def make_drivers(spec, parallel: bool) -> dict:
 
     def d_cell_copy(n, order, x, v, xs, vs, pos_of, rebuild, tmp_id, walls, reach, skin):
         ENGINE  # noqa: B018 (the engine's digest, into the closure)
-        for s in prange(n):
-            j = order[s]
-            pos_of[j] = s
-            for k in range(DIM):
-                xs[s, k] = x[j, k]
-            if VEL:
-                for k in range(DIM):
-                    vs[s, k] = v[j, k]
-            if WALLS and rebuild:
-                tmp_id[j] = wall_bits(x, j, walls, reach, VERT, skin)
+        in_order = skin > 0.0  # (the stepper's: xs, vs are x, u themselves)
+        if not in_order or (WALLS and rebuild):
+            for s in prange(n):
+                j = order[s]
+                pos_of[j] = s
+                if not in_order:
+                    for k in range(DIM):
+                        xs[s, k] = x[j, k]
+                    if VEL:
+                        for k in range(DIM):
+                            vs[s, k] = v[j, k]
+                if WALLS and rebuild:
+                    tmp_id[j] = wall_bits(x, j, walls, reach, VERT, skin)
 
     def d_ghosts_made(n, x, v, walls, tmp_id, n_fixed, bx, bv, bsrc, bwall, origin, inv_cell, shape, strides, bcell_of,
                       bcell_start, border):  # fmt: skip
@@ -340,6 +343,7 @@ class PassStep:
         self.consts, self.pconsts, self.inv_hd, self.H2 = self.D["consts"](p)
         self.pair_c = pair_constants(spec, p)  # the pair terms' constants (engine/hooks.py)
         self.cont = st.stores_pair_wc(spec)
+        self.pair_values = st.pass_structure(spec)[1][3:]  # (PAIR_F, CONT): which compact arrays are kept
         self.calls = {k: 0 for k in PASSES}
 
     def steps(self, k: int, timed: dict | None = None, clock=time.perf_counter) -> None:
@@ -358,6 +362,9 @@ class PassStep:
         summed = not frozen and not self.cont
         m, h, H, c2, rho0, gamma = self.m, self.h, self.H, self.c2, self.rho0, self.gamma
         vmax2 = max_speed2(sim.v, n)
+        # with a skin the grains are in cell order: the stepper's xs, vs are x, u (stepper.py)
+        xs, vs = (sim.x, sim.v) if skin > 0.0 else (sim._xs, sim._vs)
+        rs, ps = (sim.rho, sim.p) if skin > 0.0 else (sim._rs, sim._ps)
         for _ in range(k):
             t0 = clock()
             dt = float(p[st.P_CU] * self.d / (self.c + math.sqrt(vmax2)))
@@ -375,7 +382,7 @@ class PassStep:
                 if step % sim.spec.reorder_interval == 0 or skin > 0.0:
                     D["permute"](n, perm_f, perm_i, sim._tmp_f, sim._tmp_i, sim.order)
                     marks.append(("permute", marks[-1][2], clock()))
-            D["cell_copy"](n, sim.order, sim.x, sim.v, sim._xs, sim._vs, sim._pos_of, rebuild, sim.tmp_id, sim.walls,
+            D["cell_copy"](n, sim.order, sim.x, sim.v, xs, vs, sim._pos_of, rebuild, sim.tmp_id, sim.walls,
                            H + skin, skin)  # fmt: skip
             marks.append(("cell_copy", marks[-1][2], clock()))
             n_fixed = sim.n_fixed
@@ -387,21 +394,24 @@ class PassStep:
             else:
                 n_b = int(sim._lstate[LS_NB])
             if sim.spec.pressure and rebuild:
-                most = D["list"](n, sim.order, sim.cell_of, sim._xs, sim.bx, offsets, sim.cell_start, sim.bcell_start,
+                most = D["list"](n, sim.order, sim.cell_of, xs, sim.bx, offsets, sim.cell_start, sim.bcell_start,
                                  sim.border, R2, sim._nbr, sim._nbr_n, sim._lstate, sim.x, sim._x_ref, sim.walls,
                                  sim._wall_ref, n_b)  # fmt: skip
                 if most > sim._nbr.shape[1]:
                     raise RuntimeError("PassStep: the neighbour list overflowed (let the time loop grow it first)")
+                # the compact arrays as wide as the list's longest row (as the stepper's)
+                sim._near, sim._nbr_f, sim._nbr_w = compact_arrays(sim._near, sim._nbr_f, sim._nbr_w, n,
+                                                                   most_listed(sim._nbr_n), *self.pair_values)  # fmt: skip
                 marks.append(("list_build", marks[-1][2], clock()))
             D["update_ghosts"](sim.x, sim.v, sim.walls, H, n_fixed, n_b, sim.bx, sim.bv, sim.bsrc, sim.bwall, far)
             marks.append(("boundary", marks[-1][2], clock()))
             if sim.spec.pressure:
-                D["density"](n, sim.order, sim._xs, sim.bx, sim._nbr, sim._nbr_n, sim._near, sim._near_n, sim._nbr_f,
+                D["density"](n, sim.order, xs, sim.bx, sim._nbr, sim._nbr_n, sim._near, sim._near_n, sim._nbr_f,
                              sim._nbr_w, summed, self.pconsts, m, self.inv_hd, rho0, c2, gamma, sim.rho, sim.p,
-                             sim._rs, sim._irs, sim._ps)  # fmt: skip
+                             rs, sim._irs, ps)  # fmt: skip
                 marks.append(("density", marks[-1][2], clock()))
                 if self.cont and not frozen:
-                    D["cont_density"](n, m, h, rho0, c2, gamma, sim.rho, sim.p, sim.cont_t, sim._rs, sim._irs, sim._ps,
+                    D["cont_density"](n, m, h, rho0, c2, gamma, sim.rho, sim.p, sim.cont_t, rs, sim._irs, ps,
                                       sim.tmp_sca, sim.order, sim._near, sim._near_n, sim._nbr_w, sim.brho, sim.bsrc,
                                       n_fixed, n_b)  # fmt: skip
                     marks.append(("continuity", marks[-1][2], clock()))
@@ -412,13 +422,13 @@ class PassStep:
             if self.cont:
                 D["cont_memory"](n, m, h, sim.cont_t, sim._irs, sim.order, sim._near, sim._near_n, sim._nbr_w, sim.brho)
                 marks.append(("continuity", marks[-1][2], clock()))
-            n_bad = D["forces"](n, sim.x, sim.v, sim.rho, sim.p, sim.ids, sim._xs, sim._vs, sim._rs, sim._irs, sim._ps,
+            n_bad = D["forces"](n, sim.x, sim.v, sim.rho, sim.p, sim.ids, xs, vs, rs, sim._irs, ps,
                                 sim.bx, sim.bv, sim.brho, sim.bp, sim.bsrc, sim.bwall, sim.walls, sim.order,
                                 sim.dom_lo, sim.dom_hi, sim._near, sim._near_n, sim._nbr_f, self.consts, sim.a,
                                 sim.a_fric, sim.a_diss, sim.a_bnd, books, p, n_fixed, H, sim._flag,
                                 p[st.P_RHO_MAX], self.pair_c)  # fmt: skip
             marks.append(("forces", marks[-1][2], clock()))
-            D["after_forces"](self.consts, sim.acc, dt, n, sim.x, sim.rho, sim.p, sim._xs, sim._rs, sim._irs, sim._ps,
+            D["after_forces"](self.consts, sim.acc, dt, n, sim.x, sim.rho, sim.p, xs, rs, sim._irs, ps,
                               sim.bx, sim.brho, sim.bp, sim.bwall, sim.walls, sim._near, sim._near_n, sim._nbr_f,
                               n_fixed, H, books, p, t, rho0, c2, gamma, self.H2, self.inv_hd)  # fmt: skip
             marks.append(("boundary", marks[-1][2], clock()))

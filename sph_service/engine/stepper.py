@@ -56,7 +56,7 @@ from .kernels import SUPPORT_TOL, kernel_f_q2
 from .layout import *  # noqa: F401,F403 (P_*, ACC_*, status codes, StepperSpec: importable from here)
 from .neighbours import LS_NB, LS_SKIN, build_cell_list, cell_index, mark_rebuilt, max_displacement2, needs_rebuild
 from .neighbours import permute_rows, permute_rows_serial, sort_into_cells
-from .pairs import list_neighbours, pair_sums, pair_sums_serial
+from .pairs import compact_arrays, list_neighbours, most_listed, pair_sums, pair_sums_serial
 from .twins import renamed_serial
 
 
@@ -180,15 +180,20 @@ def make_stepper(spec: StepperSpec, parallel: bool = True):
         n_b = n_fixed
         status[0] = OK
         status[4] = nbr.shape[1]
-        if PRESSURE and (near.shape[0] != nbr.shape[0] or near.shape[1] < nbr.shape[1]):
-            near = np.empty((nbr.shape[0], nbr.shape[1]), dtype=np.int32)
-        if PAIR_F and (nbr_f.shape[0] != nbr.shape[0] or nbr_f.shape[1] < nbr.shape[1]):
-            nbr_f = np.empty((nbr.shape[0], nbr.shape[1]), dtype=np.float64)
-        if CONT and (nbr_w.shape[0] != nbr.shape[0] or nbr_w.shape[1] < nbr.shape[1]):
-            nbr_w = np.empty((nbr.shape[0], nbr.shape[1]), dtype=np.float64)
+        if PRESSURE:  # the compact arrays: as wide as the list's longest row (pairs.compact_arrays)
+            near, nbr_f, nbr_w = compact_arrays(near, nbr_f, nbr_w, nbr.shape[0], most_listed(nbr_n), PAIR_F, CONT)
         # pairs.pair_sums, with the compact list's radius^2 (a little beyond every support test)
         pconsts = (H2, inv_h, inv_h2, d_over_h, inv_hd1 * inv_h, h, H * H * (1.0 + 4.0 * SUPPORT_TOL))
         skin = lstate[LS_SKIN]  # the neighbour list's skin [m] (neighbours.py)
+        # with a skin every rebuild permutes the grains into cell order (order[s] = s
+        # from the first step on): the cell-ordered copies are the arrays themselves
+        # (the density passes' rs[s] = rho[s], ps[s] = p[s] then store the same value)
+        in_order = skin > 0.0
+        if in_order:
+            xs = x
+            vs = v
+            rs = rho
+            ps = p
         R2 = (H + skin) ** 2 * (1.0 + 2.0 * SUPPORT_TOL)  # its radius, squared
         far = dom_lo.min() - 4.0 * (H + skin)  # an inactive ghost's coordinates (out of reach)
         disp2 = 0.0
@@ -244,17 +249,20 @@ def make_stepper(spec: StepperSpec, parallel: bool = True):
             # ---- the grains' positions (and velocities) in cell order -----------
             # The neighbour loops then read contiguous memory. At a rebuild the same
             # pass marks which walls each grain is within H + skin of (a bit per wall,
-            # into the tmp_id scratch), for the ghosts below.
-            for s in prange(n):
-                j = order[s]
-                pos_of[j] = s
-                for k in range(DIM):
-                    xs[s, k] = x[j, k]
-                if VEL:
-                    for k in range(DIM):
-                        vs[s, k] = v[j, k]
-                if WALLS and rebuild:
-                    tmp_id[j] = wall_bits(x, j, walls, H + skin, VERT, skin)
+            # into the tmp_id scratch), for the ghosts below. With a skin the grains
+            # themselves are in cell order (order[s] = s): xs, vs are x, u (above).
+            if not in_order or (WALLS and rebuild):
+                for s in prange(n):
+                    j = order[s]
+                    pos_of[j] = s
+                    if not in_order:
+                        for k in range(DIM):
+                            xs[s, k] = x[j, k]
+                        if VEL:
+                            for k in range(DIM):
+                                vs[s, k] = v[j, k]
+                    if WALLS and rebuild:
+                        tmp_id[j] = wall_bits(x, j, walls, H + skin, VERT, skin)
             # ---- mirror ghosts: made at a rebuild for the grains within H + skin of
             # an active wall, each step at their grains' mirror images (or out of
             # reach, effects/mirror_walls.update_ghosts) ----------------------------
@@ -273,21 +281,19 @@ def make_stepper(spec: StepperSpec, parallel: bool = True):
                 while True:
                     cap = nbr.shape[1]
                     most = 0
+                    listed = 0
                     for si in prange(n):
                         i = order[si]
                         n_cand, cnt = list_neighbours(LSTRUCT, si, cell_of[i], xs, bx, offsets, cell_start, bcell_start,
                                                       border, R2, nbr, i)  # fmt: skip
                         most = max(most, n_cand)
+                        listed = max(listed, cnt)
                         nbr_n[i] = cnt
                     if most <= cap:
                         break
                     nbr = np.empty((nbr.shape[0], most + most // 2), dtype=np.int32)
-                    near = np.empty((nbr.shape[0], nbr.shape[1]), dtype=np.int32)
-                    if PAIR_F:
-                        nbr_f = np.empty((nbr.shape[0], nbr.shape[1]), dtype=np.float64)
-                    if CONT:
-                        nbr_w = np.empty((nbr.shape[0], nbr.shape[1]), dtype=np.float64)
                     status[4] = nbr.shape[1]
+                near, nbr_f, nbr_w = compact_arrays(near, nbr_f, nbr_w, nbr.shape[0], listed, PAIR_F, CONT)
                 mark_rebuilt(lstate, x, x_ref, walls, wall_ref, n_b)
             if WALLS:
                 update_ghosts(x, v, walls, H, VERT, n_fixed, n_b, bx, bv, bsrc, bwall, far, params[P_WALL_SITES])
