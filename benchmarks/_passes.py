@@ -401,7 +401,8 @@ class PassStep:
                     raise RuntimeError("PassStep: the neighbour list overflowed (let the time loop grow it first)")
                 # the compact arrays as wide as the list's longest row (as the stepper's)
                 sim._near, sim._nbr_f, sim._nbr_w = compact_arrays(sim._near, sim._nbr_f, sim._nbr_w, n,
-                                                                   most_listed(sim._nbr_n), *self.pair_values)  # fmt: skip
+                                                                   most_listed(sim._nbr_n), sim._nbr.shape[1],
+                                                                   *self.pair_values)  # fmt: skip
                 marks.append(("list_build", marks[-1][2], clock()))
             D["update_ghosts"](sim.x, sim.v, sim.walls, H, n_fixed, n_b, sim.bx, sim.bv, sim.bsrc, sim.bwall, far)
             marks.append(("boundary", marks[-1][2], clock()))

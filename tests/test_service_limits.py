@@ -282,7 +282,11 @@ def test_the_memory_estimate_covers_the_allocation(name):
     scene = load_scene(name)
     cost, sim = estimate_cost(scene), build_simulation(scene)
     extra = FRAMES_IN_FLIGHT * sim.n * (2 * sim.dim * 4 + 12) + sim.n * BUILD_BYTES_PER_GRAIN
-    arrays = allocated_bytes(sim)
+    # the step's compact arrays start narrow and grow with the list's longest row, up to
+    # its row capacity (pairs.compact_arrays): the estimate counts them that wide
+    compact = (sim._near, sim._nbr_f, sim._nbr_w)
+    widest = sum(sim._nbr.shape[0] * sim._nbr.shape[1] * c.itemsize for c in compact if c.shape != (0, 0))
+    arrays = allocated_bytes(sim) - sum(c.nbytes for c in compact) + widest
     assert arrays <= cost.memory_bytes - extra <= 1.05 * arrays + FIXED_BYTES, (cost, arrays)
     assert cost.particles == sim.n + sim.bx.shape[0] and cost.grid_cells == sim.grid.n_cells
 

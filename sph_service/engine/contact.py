@@ -251,15 +251,15 @@ def contact_grain(i, CS, x, v, rho, p, ids, xs, vs, rs, irs, ps, bx, bv, bp, brh
     return work_t, work_r, work_d
 
 
-def _contact_pass(n, CS, grains, bnd, cells, work, nbr, nbr_n, ctl, cont, dt):
+def _contact_pass(n, CS, grains, bnd, cells, xs, vs, rs, irs, ps, nbr, nbr_n, ctl, cont, dt):
     """The contact pass over all grains (prange; gather-only): a new pass number for
     the table's stamps, each grain's :func:`contact_grain`, the laws' works booked.
-    The stepper's named structures (layout.py), its current neighbour list, and
-    cont: layout.Contacts."""
+    The stepper's named structures (layout.py), the cell-ordered fields as the time loop
+    has them (xs, vs, rs, irs, ps: not layout.Work's, which with a skin are the grains'
+    own arrays, stepper.py), its current neighbour list, and cont: layout.Contacts."""
     x, v, a, ids, rho, p = grains.x, grains.v, grains.a, grains.ids, grains.rho, grains.p
     bx, bv, bp, brho, bsrc, bwall = bnd.bx, bnd.bv, bnd.bp, bnd.brho, bnd.bsrc, bnd.bwall
     order = cells.order
-    xs, vs, rs, irs, ps = work.xs, work.vs, work.rs, work.irs, work.ps
     walls, params, acc = ctl.walls, ctl.params, ctl.acc
     CC = contact_consts(params, CS[0], CS[4])
     omega, alpha, keys, count, spring, roll, stamp, cstate = cont

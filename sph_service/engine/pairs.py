@@ -104,17 +104,18 @@ def most_listed(nbr_n):
 
 
 @njit(cache=True)
-def compact_arrays(near, nbr_f, nbr_w, rows, listed, pair_f, cont):
+def compact_arrays(near, nbr_f, nbr_w, rows, listed, cap, pair_f, cont):
     """The step's compact arrays (``near``; ``nbr_f`` with ``pair_f``, ``nbr_w`` with
     ``cont``: :func:`pair_sums`) with ``rows`` rows and room for ``listed`` entries a row
     (the longest row of the neighbour list: :func:`pair_sums` writes entry c <= k of a
-    row while it walks the list's entry k), made anew (1.5 x that) where they have
-    less. They are only as wide as the list's rows are long, not as its capacity (which
+    row while it walks the list's entry k), made anew (1.5 x that, at most the list's
+    row capacity ``cap`` >= listed: assembly/cost.py counts them that wide) where they
+    have less. They are only as wide as the list's rows are long, not as its capacity (which
     holds a grain's candidates: 28 in the 2D tank at skin 0.2 d, against 6 listed), so
     the passes over them read one cache line per grain where they read two."""
     w = near.shape[1]
     if near.shape[0] != rows or w < listed:
-        w = listed + listed // 2
+        w = max(listed, min(listed + listed // 2, cap))
         near = np.empty((rows, w), dtype=np.int32)
     if pair_f and (nbr_f.shape[0] != rows or nbr_f.shape[1] < w):
         nbr_f = np.empty((rows, w), dtype=np.float64)

@@ -271,7 +271,7 @@ class Simulation:
             self._pair_arrays()
             self._lstate[LS_VALID] = 0.0
         elif self._nbr_n.size and self._nbr_n.max() > self._near.shape[1]:  # (pairs.compact_arrays)
-            self._pair_arrays(int(self._nbr_n.max()) * 3 // 2)
+            self._pair_arrays(min(int(self._nbr_n.max()) * 3 // 2, self._nbr.shape[1]))
         return code
 
     def _grow_contacts(self):

@@ -181,7 +181,8 @@ def make_stepper(spec: StepperSpec, parallel: bool = True):
         status[0] = OK
         status[4] = nbr.shape[1]
         if PRESSURE:  # the compact arrays: as wide as the list's longest row (pairs.compact_arrays)
-            near, nbr_f, nbr_w = compact_arrays(near, nbr_f, nbr_w, nbr.shape[0], most_listed(nbr_n), PAIR_F, CONT)
+            near, nbr_f, nbr_w = compact_arrays(near, nbr_f, nbr_w, nbr.shape[0], most_listed(nbr_n), nbr.shape[1], PAIR_F,
+                                                CONT)
         # pairs.pair_sums, with the compact list's radius^2 (a little beyond every support test)
         pconsts = (H2, inv_h, inv_h2, d_over_h, inv_hd1 * inv_h, h, H * H * (1.0 + 4.0 * SUPPORT_TOL))
         skin = lstate[LS_SKIN]  # the neighbour list's skin [m] (neighbours.py)
@@ -293,7 +294,7 @@ def make_stepper(spec: StepperSpec, parallel: bool = True):
                         break
                     nbr = np.empty((nbr.shape[0], most + most // 2), dtype=np.int32)
                     status[4] = nbr.shape[1]
-                near, nbr_f, nbr_w = compact_arrays(near, nbr_f, nbr_w, nbr.shape[0], listed, PAIR_F, CONT)
+                near, nbr_f, nbr_w = compact_arrays(near, nbr_f, nbr_w, nbr.shape[0], listed, nbr.shape[1], PAIR_F, CONT)
                 mark_rebuilt(lstate, x, x_ref, walls, wall_ref, n_b)
             if WALLS:
                 update_ghosts(x, v, walls, H, VERT, n_fixed, n_b, bx, bv, bsrc, bwall, far, params[P_WALL_SITES])

@@ -42,7 +42,7 @@ def contact_table(scene):
 #: hook "after_forces" (one call for the contact effects: engine/hooks.py calls a term
 #: shared by several effects once): the contact pass over the step's compact list
 CONTACT_PASS = Call("sph_service.engine.contact:contact_pass",
-                    "n, CSTRUCT, grains, bnd, cells, work, near, near_n, ctl, cont, dt")
+                    "n, CSTRUCT, grains, bnd, cells, xs, vs, rs, irs, ps, near, near_n, ctl, cont, dt")
 
 
 def _with_pressure(spec) -> bool:
