@@ -109,7 +109,11 @@ term's sums there itself: the same run gave 1.15 / 1.16 at 2 threads (10^4, 10^5
 grain_forces now returns the sums (a tuple) and the time loop stores them
 (``pair_store_terms()``), as the hand-written loop did. Kept: the composed hook (no
 figure measurably slower; the wall-time A/Bs under this load swing by 15-30 % between
-runs in both directions).
+runs in both directions). Re-run by the lead on the idle machine (commit 779db2a, the
+composed hook alone; load 1.0 -> 1.0, benchmarks/results/pair_hook_cpu_ab.json and
+pair_hook_cpu_ab_cold.json): ``cpu_ab.py --ref c3e2e9c --rounds 3``: 10^4 tank 1.022,
+frictional flow 0.987 (spread <= 1.03 per side); ``--cold``: 0.98 (19.5 s vs 19.9 s of
+CPU). No figure is 5 % slower.
 
 Each argument a numba-inlined function receives is a copy (an atomic increment and
 decrement per array and call) that numba's pruning removes only where no call or branch
