@@ -35,7 +35,7 @@ def reference_tree(ref: str) -> str:
 
 
 def trees_and_metadata(here: str, ref: str | None, command: list[str]) -> tuple[dict, dict]:
-    """The start of an A/B benchmark that times subprocesses (step_cost.py,
+    """The start of an A/B benchmark that times subprocesses (step_cost.py, cpu_ab.py,
     stepper_refcounts.py): the thread settings (configure_threads: the OpenMP wait policy,
     inherited by the subprocesses), the run metadata, and {"ref": its checkout, "new":
     ``here``} ({"new": here} without ``ref``)."""
@@ -45,6 +45,32 @@ def trees_and_metadata(here: str, ref: str | None, command: list[str]) -> tuple[
     configure_threads()
     meta = run_metadata(command)
     return meta, ({"ref": reference_tree(ref), "new": here} if ref else {"new": here})
+
+
+def alternate(sides: dict, rounds: int, run) -> dict:
+    """{side: [run(side) per round]}: the sides in turn, the order reversed every other
+    round (ref, new, new, ref, ...), so a drift of the machine's speed hits both alike."""
+    runs: dict = {k: [] for k in sides}
+    order = list(sides)
+    for r in range(rounds):
+        for k in order if r % 2 == 0 else order[::-1]:
+            runs[k].append(run(k))
+            print(k, runs[k][-1], file=sys.stderr)
+    return runs
+
+
+def write_result(res: dict, meta: dict, out: str | None) -> dict:
+    """``res`` with its metadata finished (load at the end, wall time), printed as JSON
+    and written to ``out`` (if given)."""
+    from sph_service.evidence import finish_metadata
+
+    res["metadata"] = finish_metadata(meta)
+    text = json.dumps(res, indent=1)
+    print(text)
+    if out:
+        with open(out, "w", encoding="utf-8") as f:
+            f.write(text + "\n")
+    return res
 
 
 def run_one(tree: str, args: list[str], cache: str) -> dict:

@@ -96,17 +96,12 @@ def main(argv=None) -> dict:
     ap.add_argument("--out", help="JSON file to write")
     args = ap.parse_args(argv)
     sys.path.insert(0, HERE)
-    from benchmarks._ab import trees_and_metadata
-    from sph_service.evidence import finish_metadata
+    from benchmarks._ab import alternate, trees_and_metadata, write_result
 
     meta, sides = trees_and_metadata(HERE, args.ref, sys.argv if argv is None else ["benchmarks/cpu_ab.py", *argv])
     caches = {k: tempfile.mkdtemp(prefix=f"numba_cpu_ab_{k}_") for k in sides}
-    runs: dict[str, list[dict]] = {k: [] for k in sides}
-    order = list(sides)
-    for r in range(args.rounds):
-        for k in order if r % 2 == 0 else order[::-1]:
-            runs[k].append(run_cold(sides[k]) if args.cold else run_side(sides[k], args.steps, caches[k]))
-            print(k, runs[k][-1], file=sys.stderr)
+    runs = alternate(sides, args.rounds, lambda k: run_cold(sides[k]) if args.cold
+                     else run_side(sides[k], args.steps, caches[k]))  # fmt: skip
     scenes = sorted(runs["new"][0])
     best = {k: {s: min(r[s] for r in v) for s in scenes} for k, v in runs.items()}
     what = ("paper_collapse_rest: import, build, first step with an empty numba cache (CPU s)" if args.cold else
@@ -115,13 +110,7 @@ def main(argv=None) -> dict:
            "new_over_ref": {s: best["new"][s] / best["ref"][s] for s in scenes},
            "spread_worst_over_best": {k: {s: max(r[s] for r in v) / best[k][s] for s in scenes}
                                       for k, v in runs.items()}}  # fmt: skip
-    res["metadata"] = finish_metadata(meta)
-    text = json.dumps(res, indent=1)
-    print(text)
-    if args.out:
-        with open(args.out, "w", encoding="utf-8") as f:
-            f.write(text + "\n")
-    return res
+    return write_result(res, meta, args.out)
 
 
 if __name__ == "__main__":

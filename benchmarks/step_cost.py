@@ -57,29 +57,17 @@ def main(argv=None) -> dict:
     ap.add_argument("--out", help="JSON file to write")
     args = ap.parse_args(argv)
     sys.path.insert(0, HERE)
-    from benchmarks._ab import trees_and_metadata
-    from sph_service.evidence import finish_metadata
+    from benchmarks._ab import alternate, trees_and_metadata, write_result
 
     meta, sides = trees_and_metadata(HERE, args.ref, sys.argv if argv is None else ["benchmarks/step_cost.py", *argv])
     caches = {k: tempfile.mkdtemp(prefix=f"numba_step_cost_{k}_") for k in sides}
-    runs: dict[str, list[float]] = {k: [] for k in sides}
-    order = list(sides)
-    for r in range(args.rounds):
-        for k in order if r % 2 == 0 else order[::-1]:
-            runs[k].append(run_side(sides[k], args.steps, caches[k]))
-            print(k, f"{runs[k][-1]:.0f} ns/step", file=sys.stderr)
+    runs = alternate(sides, args.rounds, lambda k: run_side(sides[k], args.steps, caches[k]))  # ns per step
     res = {"scene": "column_1d, 8 layers, jitter 0.2 (serial twin)", "steps": args.steps, "runs_ns_per_step": runs,
            "best_ns_per_step": {k: min(v) for k, v in runs.items()}}  # fmt: skip
     if args.ref:
         res["ref"] = args.ref
         res["new_over_ref"] = res["best_ns_per_step"]["new"] / res["best_ns_per_step"]["ref"]
-    res["metadata"] = finish_metadata(meta)
-    text = json.dumps(res, indent=1)
-    print(text)
-    if args.out:
-        with open(args.out, "w", encoding="utf-8") as f:
-            f.write(text + "\n")
-    return res
+    return write_result(res, meta, args.out)
 
 
 if __name__ == "__main__":

@@ -73,20 +73,13 @@ def main(argv=None) -> dict:
     ap.add_argument("--out", help="JSON file to write")
     args = ap.parse_args(argv)
     sys.path.insert(0, HERE)
-    from benchmarks._ab import trees_and_metadata
-    from sph_service.evidence import finish_metadata
+    from benchmarks._ab import trees_and_metadata, write_result
 
     meta, trees = trees_and_metadata(HERE, args.ref, sys.argv if argv is None else ["benchmarks/stepper_refcounts.py", *argv])
     res = {"scene": args.scene, "nrt_calls": {k: count(t, args.scene) for k, t in trees.items()}}
     if args.ref:
         res["ref"] = args.ref
-    res["metadata"] = finish_metadata(meta)
-    text = json.dumps(res, indent=1)
-    print(text)
-    if args.out:
-        with open(args.out, "w", encoding="utf-8") as f:
-            f.write(text + "\n")
-    return res
+    return write_result(res, meta, args.out)
 
 
 if __name__ == "__main__":
