@@ -217,7 +217,8 @@ def test_benchmark_stores_its_evidence(name):
     benchmarks/_evidence.py (imported before numba and sph_service; start() and
     finish()), through benchmarks/_ab.trees_and_metadata (the A/Bs of subprocesses), or by
     calling sph_service.threads.configure_threads() and
-    sph_service.evidence.run_metadata() / finish_metadata() itself. accuracy.py, a
+    sph_service.evidence.run_metadata() / finish_metadata() itself (or _ab.write_result,
+    which calls finish_metadata). accuracy.py, a
     wrapper of the study, only sets the threads: the study stores its own metadata."""
     path = ROOT / "benchmarks" / name
     tree = ast.parse(path.read_text())
@@ -230,7 +231,10 @@ def test_benchmark_stores_its_evidence(name):
         assert late == [], f"{name} imports {late} before _evidence (the thread settings)"
         meta = {"_evidence.start", "_evidence.finish"} <= calls
     elif "_ab.trees_and_metadata" in calls or "trees_and_metadata" in calls:  # benchmarks/_ab.py: both, for A/Bs
-        meta = "finish_metadata" in calls
+        meta = "finish_metadata" in calls or "write_result" in calls  # (_ab.write_result finishes it)
+        ab = ast.parse((ROOT / "benchmarks" / "_ab.py").read_text())
+        write = next(f for f in ab.body if isinstance(f, ast.FunctionDef) and f.name == "write_result")
+        assert "finish_metadata" in _calls(write), "_ab.write_result no longer finishes the metadata"
     else:
         assert "configure_threads" in calls, f"{name} neither imports _evidence nor calls configure_threads()"
         meta = {"run_metadata", "finish_metadata"} <= calls

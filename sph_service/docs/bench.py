@@ -180,6 +180,22 @@ def ab_sentence(doc) -> str:
             f"{new:.0f} vs {ref:.0f} ns) and {r['paper_column.wall_s']:.1f}x for the paper's column")
 
 
+def ab_table(doc) -> str:
+    """An A/B (engine.py --compare-ref): per N and thread count, each side's best time per
+    particle-step and new / ref, then the paper column's wall time; the commits and when."""
+    best, r = doc["best"], doc["ratio_new_over_ref"]
+    rows = []
+    for k in sorted((k for k in r if k.startswith("throughput.")), key=lambda k: (int(k.split(".")[1]), k)):
+        _, n, threads, _ = k.split(".")
+        rows.append([f"{int(n):,}", threads[8:], f"{best['ref'][k]:.0f} ns", f"{best['new'][k]:.0f} ns", f"{r[k]:.2f}"])
+    k = "paper_column.wall_s"
+    if k in r:
+        rows.append(["paper column", DASH, f"{best['ref'][k]:.3f} s", f"{best['new'][k]:.3f} s", f"{r[k]:.2f}"])
+    new = str(doc.get("metadata", {}).get("commit", ""))[:7]
+    head = ["grains", "threads", f"ref ({doc['reference']})", f"new ({new})", "new / ref"]
+    return table(head, rows) + f"\n\nBest of {doc['rounds']} alternating rounds per side ({_when(doc)})."
+
+
 # ------------------------------------------------------- benchmarks/engine.py --skin-scan
 def skin_scan(doc) -> str:
     """The neighbour list's skin against throughput on the collapsing column."""

@@ -151,6 +151,8 @@ REGISTRY: dict[str, Figure] = {
                                 command=ENGINE_2D_CMD),
     "engine_ab_restructure": Figure("benchmarks/results/engine_ab_restructure_vs_3ce8d8c.json", b.ab_sentence,
                                     "A/B of the effects restructuring against 3ce8d8c"),
+    "engine_ab_vs_3ce8d8c": Figure("benchmarks/results/engine_ab_vs_3ce8d8c.json", b.ab_table,
+                                   "A/B of today's engine against 3ce8d8c (issues 14, 15)"),
     "engine_3d": Figure(ENGINE_3D, f.engine_throughput, "3D throughput and memory", command=ENGINE_3D_CMD),
     # README.md, docs/service.md (benchmarks/service.py)
     "service_collapse_table": Figure(SERVICE_COLLAPSE, b.service_overhead_table, "observers' cost on the collapse",
