@@ -5,11 +5,14 @@ Two spawned processes compile, in lockstep, different closure variants of one fu
 one cache folder; a third process then loads every variant and calls it. Each variant
 returns its own closed-over constant, so a variant that loaded another one's code
 returns a wrong value. The interleaving that corrupts numba's index is made certain
-rather than left to chance: each process pauses after reading the index (both then read
-it before either writes), and the first one pauses again before writing its data file
-(so the index and the data file that end up on disk come from different processes).
-The control run with numba's own save/load shows the corruption; with the lock there is
-none."""
+rather than left to chance. In the control run (numba's own save/load) the two
+processes meet at a barrier after every index read (both read it before either
+writes), the first writes its index before the second does, and its data file after
+the second's: the index on disk is the second's, the data file of the same name the
+first's, for every variant. With the lock, which holds a process's whole save, a
+barrier inside it would deadlock, so there each process pauses after reading the index
+and the first again before writing its data (the lock must give every variant its own
+code whatever the interleaving)."""
 
 from __future__ import annotations
 
@@ -19,7 +22,7 @@ import time
 import pytest
 from numba import njit
 
-#: pauses of the forced interleaving [s]: far longer than an index read or write
+#: pauses of the interleaving with the lock [s]: far longer than an index read or write
 READ_PAUSE = 0.3
 WRITE_PAUSE = 0.6
 VARIANTS = 3
@@ -42,19 +45,40 @@ def _compile(locked, first, ks, barrier, done):
 
     (numba_cache.install if locked else numba_cache.uninstall)()
     cls = caching.IndexDataCacheFile
-    read, write = cls._load_index, cls._save_data
+    read, write_index, write = cls._load_index, cls._save_index, cls._save_data
 
     def slow_read(self):
         out = read(self)
-        time.sleep(READ_PAUSE)
+        if locked:
+            time.sleep(READ_PAUSE)
+        else:
+            barrier.wait()  # both processes have read the index (they read it as often)
         return out
 
-    def slow_write(self, name, data):
+    def ordered_index(self, overloads):
+        # control: the first process's index is written first, the second's over it
+        if not first:
+            barrier.wait()
+        write_index(self, overloads)
         if first:
-            time.sleep(WRITE_PAUSE)
+            barrier.wait()
+
+    def slow_write(self, name, data):
+        if locked:
+            if first:
+                time.sleep(WRITE_PAUSE)
+            write(self, name, data)
+            return
+        # control: the second process's data file is written first, the first's over it
+        if first:
+            barrier.wait()
         write(self, name, data)
+        if not first:
+            barrier.wait()
 
     cls._load_index, cls._save_data = slow_read, slow_write
+    if not locked:
+        cls._save_index = ordered_index
     for k in ks:
         barrier.wait()
         make(k)(0)
@@ -71,7 +95,7 @@ def _load_all(ks, out):
 def _run(tmp_path, monkeypatch, locked):
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))  # read by the children's numba at import
     ctx = mp.get_context("spawn")
-    barrier, q = ctx.Barrier(2), ctx.Queue()
+    barrier, q = ctx.Barrier(2, timeout=60), ctx.Queue()  # (a broken run fails instead of hanging)
     ks = [range(0, 2 * VARIANTS, 2), range(1, 2 * VARIANTS, 2)]
     procs = [ctx.Process(target=_compile, args=(locked, i == 0, ks[i], barrier, q)) for i in (0, 1)]
     for p in procs:
