@@ -195,8 +195,9 @@ OTHERS = {"sweep.py", "collapse_series.py", "load.py", "_evidence.py", "_pysph_t
           # _ab.py: the A/B driver engine.py imports, not an entry point; engine_bits.py: a
           # bit-identity check between two checkouts (it stores arrays, no figure)
           "_ab.py", "engine_bits.py",
-          # _passes.py: the per-pass drivers engine.py --passes imports (engine.py stores the evidence)
-          "_passes.py"}
+          # _passes.py, _pass_drivers.py: the per-pass timing and its compiled drivers that
+          # engine.py --passes imports (engine.py stores the evidence)
+          "_passes.py", "_pass_drivers.py"}
 
 
 def _calls(tree) -> set[str]:
