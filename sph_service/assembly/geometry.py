@@ -123,6 +123,12 @@ def check_geometry(scene) -> LayoutPlan:
                          "'column' or 'tank' (or remove 'gate' from effects)")
     if "gate" in pipe and scene.mirror_walls is None:
         raise ValueError("mirror_walls: effect 'gate' is a mirror wall; the [mirror_walls] table is missing")
+    if g.packing == "deposited" and (dim != 2 or g.kind not in ("column", "tank")):
+        raise ValueError(f"geometry.packing: 'deposited' is built for 2D columns and tanks, not a "
+                         f"{dim}D {g.kind!r} (use 'lattice')")
+    if g.packing == "deposited" and "bottom_particles" not in scene.effects:
+        raise ValueError("geometry.packing: 'deposited' drops the grains onto the bottom row; "
+                         "effect 'bottom_particles' is missing")
     lo_c, hi_c = _lattice_extent(g.kind, dim, n, L, s)
     if g.kind == "cluster":
         c = 1.0 - g.compression
@@ -278,11 +284,29 @@ def _column(scene, dim, d, s) -> Layout:
         b_count = np.array([nbx, nby], dtype=np.int64)
         lo = np.array([0.0, 0.0, 0.0])
         hi = np.array([length, width, top])
+    if g.packing == "deposited":
+        x = deposited_column(n, L, s, gate_x, bxs, g.seed)
     return Layout(
         x=x, v=np.zeros_like(x), walls=walls, gate_name="gate" if is_collapse else None,
         bottom=bottom, bottom_origin=b_origin, bottom_count=b_count, domain_lo=lo, domain_hi=hi,
         cell_volume=cell_volume, column_width=width, column_height=height,
     )  # fmt: skip
+
+
+def deposited_column(per_layer: int, layers: int, s: float, width: float, floor_x: np.ndarray,
+                     seed: int) -> np.ndarray:
+    """The 2D column of ``packing = "deposited"``: grains of diameter s [m] deposited
+    (assembly/packing.py) between x = 0 and ``width`` [m] on the bottom row's discs at
+    floor_x [m], more than fill the lattice column of the same size, then levelled as a
+    column is struck off in the laboratory: the grains whose centres lie above the
+    lattice's top layer, layers (sqrt 3/2) s, are removed. About 0.85 of the lattice's
+    grain count remains (random packing fraction ~0.78 against 0.907)."""
+    from .packing import deposit
+
+    top = layers * SQRT3_2 * s
+    fill = int(1.25 * per_layer * layers) + 2 * per_layer
+    x = deposit(fill, 0.0, width, s, floor_x[floor_x < width + s], np.random.default_rng(seed))
+    return x[x[:, 1] <= top * (1 + 1e-12)]
 
 
 def _cluster(scene, dim, d, s) -> Layout:

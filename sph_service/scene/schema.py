@@ -57,9 +57,15 @@ class Geometry(_Strict):
     channel_length: float | None = Field(None, gt=0.0, description="length of the channel floor [m]")
     gate_position: float | None = Field(None, gt=0.0, description="x of the gate [m] (default: just right of the column)")
     domain_height: float | None = Field(None, gt=0.0, description="top of the domain [m] (default: 3 x column height)")
+    packing: Literal["lattice", "deposited"] = Field(
+        "lattice",
+        description="column and tank, 2D: 'lattice' (the paper's hexagonal lattice) or 'deposited' (a random "
+        "packing by sequential deposition, Visscher & Bolsterli 1972, levelled at the lattice's height; "
+        "assembly/packing.py)",
+    )
     jitter: float = Field(0.0, ge=0.0, le=0.5, description="random displacement, fraction of d [-]")
     compression: float = Field(0.0, ge=0.0, le=0.5, description="initial compression of the lattice [-]")
-    seed: int = Field(0, ge=0, description="random seed of the jitter")
+    seed: int = Field(0, ge=0, description="random seed of the jitter and of the deposited packing")
     velocity: list[float] | None = Field(None, description="initial velocity of every grain [m/s] (block)")
     wall_gap: float | None = Field(None, ge=0.0, description="block: distance from block to the right wall [m]")
     coincident_pairs: int = Field(0, ge=0, description="hard case: grains moved onto a neighbour's position")
