@@ -83,6 +83,10 @@ CASES: tuple[Case, ...] = (
     Case("no_rotation", "rotation", "off (rolling off)", drop=("rotation", "rolling_resistance"),
          source="issue 12: discs rotate"),
     Case("flat_floor", "floor", "flat mirror floor", flat_floor=True, source="the lab floor: unknown (sec. 7)"),
+    # the initial packing (docs/contact.md sec. 15): sequential deposition instead of the
+    # lattice, levelled at the same height (fewer grains: the deposit holds vacancies)
+    Case("deposited", "packing", "deposited (vacancies, same order)", {"geometry.packing": "deposited"},
+         source="laboratory columns are poured"),
     # a second step from the flat floor (two changes from the glass set: marked as such in the doc):
     # the grip of the floor and walls alone, the grains' mu_f kept
     Case("flat_floor_mu_w_0.3", "floor grip", "flat floor, wall mu 0.3", {"contact.wall_friction_coefficient": 0.3},
