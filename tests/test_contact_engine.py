@@ -30,10 +30,16 @@ SMALL = dict(geometry__layers=4, geometry__per_layer=5, geometry__jitter=0.15, g
 G = 9.81
 
 
-def full_sim(deriv="analytic", mu=0.5, mu_w=0.4, mu_r=0.1, e=0.7, zeta_t=0.3, **over):
+#: the shipped scene each dimension's tiny scenes start from
+BASE_SCENE = {2: "paper_collapse", 3: "collapse_3d"}
+
+
+def full_sim(deriv="analytic", mu=0.5, mu_w=0.4, mu_r=0.1, e=0.7, zeta_t=0.3, dim=2, **over):
+    """BASE_SCENE[dim] with the FULL effects and a [contact] table (kappa_t: the
+    dimension's default, 1/3 discs, 2/7 spheres)."""
     contact = {"friction_coefficient": mu, "wall_friction_coefficient": mu_w, "rolling_coefficient": mu_r,
                "restitution": e, "tangential_damping": zeta_t}  # fmt: skip
-    return sim_of("paper_collapse", effects=FULL, kernel__derivative=deriv, contact=contact, **over)
+    return sim_of(BASE_SCENE[dim], effects=FULL, kernel__derivative=deriv, contact=contact, **over)
 
 
 # ------------------------------------------------------- the pass against its reference
@@ -45,7 +51,11 @@ def test_contact_pass_matches_reference(deriv):
     and the table after the pass, to round-off. The pass runs at dt = 0 here (a force
     refresh: stored springs rotated, not incremented); the increment v_t dt is the
     law's, tested against its reference in tests/test_contact_laws.py."""
-    sim = full_sim(deriv, **SMALL)
+    check_pass_against_reference(full_sim(deriv, **SMALL))
+
+
+def check_pass_against_reference(sim):
+    """test_contact_pass_matches_reference's check on any full_sim (2D or 3D)."""
     rng = np.random.default_rng(4)
     sim.x[:] *= 0.98
     sim.initialise()
@@ -82,14 +92,25 @@ def test_contact_pass_matches_reference(deriv):
 
 
 # ------------------------------------------------- invariants of an isolated cluster
-def free_cluster(deriv="analytic"):
+def free_cluster(deriv="analytic", dim=2, layers=6, per_layer=6):
     """The column lifted off the floor and away from the walls, gravity off, random
-    velocities and spins: only grain-grain pairs."""
-    sim = full_sim(deriv, mu=0.8, geometry__jitter=0.1, geometry__layers=6, geometry__per_layer=6)
-    sim.x[:, 0] += 0.3
-    sim.x[:, 1] += 0.3
+    velocities and spins: only grain-grain pairs. (3D: the column fills its channel's
+    width, so its grains are put in a box of their own, 0.3 m a side, with no walls.)"""
+    sim = full_sim(deriv, mu=0.8, dim=dim, geometry__jitter=0.1, geometry__layers=layers,
+                   geometry__per_layer=per_layer)  # fmt: skip
+    if dim == 3:
+        params = sim.params.copy()
+        params[st.P_GATE_INDEX] = -1
+        walls = sim.walls[:0].copy()
+        x = sim.x - sim.x.mean(0) + 0.15
+        meta = Meta(name="free", dim=3, grain_diameter=sim.meta.grain_diameter, gravity=np.zeros(3), wall_names=(),
+                    gate_index=-1, pipeline=sim.meta.pipeline)  # fmt: skip
+        sim = Simulation(sim.spec, params, meta, x, np.zeros_like(x), walls, np.zeros((0, 3)), np.zeros(2),
+                         np.ones(2, dtype=np.int64), np.zeros(3), np.full(3, 0.3), np.float64)  # fmt: skip
+    else:
+        sim.x[:] += 0.3  # away from the walls and the floor
     sim.x[:] = sim.x.mean(0) + 0.97 * (sim.x - sim.x.mean(0))
-    sim.set_gravity([0.0, 0.0])
+    sim.set_gravity([0.0] * dim)
     sim.params[st.P_RELAX_UNTIL] = -1.0
     rng = np.random.default_rng(5)
     sim.v[:] = rng.normal(0.0, 0.3, sim.v.shape)
@@ -98,12 +119,17 @@ def free_cluster(deriv="analytic"):
 
 
 def angular_momentum(sim):
-    """sum m x x u + I omega (z) [kg m^2/s per metre], and the sum of the terms' sizes."""
+    """sum m x x u + I omega [kg m^2/s] (2D: its z component, per metre; 3D: the
+    3-vector), and the sum of the terms' sizes."""
     m = sim.params[st.P_MASS]
-    inertia = inertia_of(m, sim.params[st.P_D], 2)
-    orbit = m * (sim.x[:, 0] * sim.v[:, 1] - sim.x[:, 1] * sim.v[:, 0])
-    spin = inertia * sim.omega[:, 0]
-    return orbit.sum() + spin.sum(), np.abs(orbit).sum() + np.abs(spin).sum()
+    inertia = inertia_of(m, sim.params[st.P_D], sim.dim)
+    if sim.dim == 2:
+        orbit = m * (sim.x[:, 0] * sim.v[:, 1] - sim.x[:, 1] * sim.v[:, 0])
+        spin = inertia * sim.omega[:, 0]
+        return orbit.sum() + spin.sum(), np.abs(orbit).sum() + np.abs(spin).sum()
+    orbit = m * np.cross(sim.x, sim.v)
+    spin = inertia * sim.omega
+    return orbit.sum(0) + spin.sum(0), np.abs(orbit).sum() + np.abs(spin).sum()
 
 
 def test_angular_momentum_of_an_isolated_cluster_is_conserved():
@@ -117,7 +143,7 @@ def test_angular_momentum_of_an_isolated_cluster_is_conserved():
     p0 = sim.v.sum(0)
     sim.advance_to(1.0, max_steps=400)
     l1, _ = angular_momentum(sim)
-    assert abs(l1 - l0) < 1e-12 * size
+    assert np.abs(l1 - l0).max() < 1e-12 * size
     np.testing.assert_allclose(sim.v.sum(0), p0, atol=1e-12 * np.abs(sim.v).sum())
     e = sim.energy()
     assert e["work_tangential"] < 0.0 and e["work_rolling"] < 0.0 and e["work_dashpot"] < 0.0
@@ -146,31 +172,49 @@ def test_friction_and_rolling_work_never_positive_at_any_step(deriv):
 
 
 # ------------------------------------------------------------ a grain on a flat floor
-def grain_on_floor(mu_w=0.5, mu_r=0.0, e=1.0, zeta_t=0.3, mu=0.5, relax_until=0.2):
-    """One grain on a horizontal mirror wall, the FULL effects (bottom row empty)."""
-    ref = full_sim("analytic", mu=mu_w, mu_w=mu_w, mu_r=max(mu_r, 1e-12), e=e, zeta_t=zeta_t)
+def grain_on_floor(mu_w=0.5, mu_r=0.0, e=1.0, zeta_t=0.3, mu=0.5, relax_until=0.2, dim=2):
+    """One grain on a horizontal mirror wall (normal: the last axis), the FULL effects
+    (bottom row empty)."""
+    ref = full_sim("analytic", mu=mu_w, mu_w=mu_w, mu_r=max(mu_r, 1e-12), e=e, zeta_t=zeta_t, dim=dim)
     d = ref.params[st.P_D]
     params = ref.params.copy()
     params[st.P_GATE_INDEX] = -1
     params[st.P_RELAX_UNTIL] = relax_until  # settled at rest first
     params[st.P_MU] = mu
     params[st.P_MU_R] = mu_r
-    walls = np.array([[1.0, 0.0, 0.0, -1e300, 1.0]])  # axis y, at y = 0, at rest
-    meta = Meta(name="floor", dim=2, grain_diameter=d, gravity=np.array([0.0, -G]), wall_names=("floor",),
+    walls = np.array([[dim - 1.0, 0.0, 0.0, -1e300, 1.0]])  # the vertical axis, at 0, at rest
+    g = np.zeros(dim)
+    g[-1] = -G
+    meta = Meta(name="floor", dim=dim, grain_diameter=d, gravity=g, wall_names=("floor",),
                 gate_index=-1, pipeline=ref.meta.pipeline)  # fmt: skip
-    x = np.array([[0.0, 0.49 * d]])
-    return Simulation(ref.spec, params, meta, x, np.zeros((1, 2)), walls, np.zeros((0, 2)), np.zeros(1),
-                      np.ones(1, dtype=np.int64), np.array([-5.0, 0.0]), np.array([5.0, 0.5]), np.float64)  # fmt: skip
+    x = np.zeros((1, dim))
+    x[0, -1] = 0.49 * d
+    lo = np.full(dim, -5.0)
+    hi = np.full(dim, 5.0)
+    lo[-1], hi[-1] = 0.0, 0.5
+    return Simulation(ref.spec, params, meta, x, np.zeros((1, dim)), walls, np.zeros((0, dim)), np.zeros(dim - 1),
+                      np.ones(dim - 1, dtype=np.int64), lo, hi, np.float64)  # fmt: skip
 
 
-def settle_and_tilt(sim, theta):
-    """Settle under g cos theta (normal part only), then tilt: return the x at the tilt."""
-    sim.set_gravity([0.0, -G * math.cos(theta)])
+def tilted_gravity(theta, phi=0.0, dim=2):
+    """g on a floor tilted by theta: G sin theta along the floor, in the direction phi
+    from the x axis in 3D (the floor's plane is x-y), G cos theta into it."""
+    if dim == 2:
+        return np.array([G * math.sin(theta), -G * math.cos(theta)])
+    return np.array([G * math.sin(theta) * math.cos(phi), G * math.sin(theta) * math.sin(phi), -G * math.cos(theta)])
+
+
+def settle_and_tilt(sim, theta, phi=0.0):
+    """Settle under g cos theta (normal part only), then tilt (3D: downhill along phi):
+    return the position along the floor at the tilt (2D: x; 3D: the (x, y) pair)."""
+    g = np.zeros(sim.dim)
+    g[-1] = -G * math.cos(theta)
+    sim.set_gravity(list(g))
     sim.refresh_forces()
     sim.advance_to(0.25)
-    sim.set_gravity([G * math.sin(theta), -G * math.cos(theta)])
+    sim.set_gravity(list(tilted_gravity(theta, phi, sim.dim)))
     sim.refresh_forces()
-    return float(sim.x[0, 0])
+    return float(sim.x[0, 0]) if sim.dim == 2 else sim.x[0, :2].copy()
 
 
 def test_block_below_friction_angle_does_not_creep():
@@ -235,19 +279,19 @@ def test_rolling_disc_stops_within_the_predicted_distance():
 
 
 # --------------------------------------------------------------------- restitution
-def rebound(e, v_in, floor="mirror"):
+def rebound(e, v_in, floor="mirror", dim=2):
     """Rebound speed / impact speed of one grain thrown at the floor at v_in, gravity
     off (the calibration's set-up: no gravity during the contact), no Pi_ij (mu = 0)."""
-    sim = grain_on_floor(mu_w=0.0, mu_r=0.0, e=e, mu=0.0, relax_until=-1.0)
+    sim = grain_on_floor(mu_w=0.0, mu_r=0.0, e=e, mu=0.0, relax_until=-1.0, dim=dim)
     sim.params[st.P_ZETA_N] = zeta_from_restitution(e, 3.0)
-    sim.set_gravity([0.0, 0.0])
+    sim.set_gravity([0.0] * dim)
     d = sim.params[st.P_D]
-    sim.x[0, 1] = 0.5 * d + 0.02 * d  # just above contact (r = 2 y = H at y = d/2)
-    sim.v[0, 1] = -v_in
+    sim.x[0, -1] = 0.5 * d + 0.02 * d  # just above contact (r = 2 y = H at y = d/2)
+    sim.v[0, -1] = -v_in
     sim.refresh_forces()
     sim.advance_to(0.06 * d / v_in + 0.02)
-    assert sim.x[0, 1] > 0.5 * d  # left the floor
-    return float(sim.v[0, 1]) / v_in
+    assert sim.x[0, -1] > 0.5 * d  # left the floor
+    return float(sim.v[0, -1]) / v_in
 
 
 @pytest.mark.parametrize("e", [0.3, 0.5, 0.7, 0.95])

@@ -162,7 +162,7 @@ def floor_drop_restitution(e, v_impact, d=0.016, rho0=2600.0, c_s=60.0, gamma=1.
 
 
 def drop_restitution(e, v_impact, g=0.0, partner="mirror", d=0.016, rho0=2600.0, c_s=60.0, gamma=1.0,
-                     derivative="analytic", steps=4000):
+                     derivative="analytic", steps=4000, dim=2):
     """Rebound / impact speed of one grain arriving at v_impact [m/s] on the floor, with
     gravity g [m/s^2] acting on the grain during the contact (0: the calibration's
     set-up), the SPH pair force of :func:`sph_pair_force` plus the calibrated dashpot,
@@ -173,6 +173,9 @@ def drop_restitution(e, v_impact, g=0.0, partner="mirror", d=0.016, rho0=2600.0,
     ``steps`` steps per contact time scale: the step error is negligible (test), so
     this is the contact law's own answer, the prediction a stepper run is checked
     against. Returns 0 when the grain does not leave the floor (gravity holds it).
+    ``dim``: 2 (a disc, the scalar twin of the pair force) or 3 (a sphere,
+    :func:`sph_pair_force` in 3D: its m W / rho0 correction makes it depart further
+    from delta^p at depth, so e comes out lower than in 2D: docs/contact.md, 3D).
 
     With gravity the result is below e: the SPH contact is soft, its duration t_c is
     not short against v/g, and the weight acting during the contact takes away
@@ -181,18 +184,25 @@ def drop_restitution(e, v_impact, g=0.0, partner="mirror", d=0.016, rho0=2600.0,
 
     if partner not in ("mirror", "bottom"):
         raise ValueError(f"partner: {partner!r} must be 'mirror' or 'bottom'")
-    p = contact_exponent(derivative)
+    if dim not in (2, 3):
+        raise ValueError(f"dim: {dim} must be 2 or 3")
+    p = contact_exponent(derivative, dim)
     zeta = zeta_from_restitution(e, p)
-    m = rho0 * d * d
+    m = rho0 * d * d if dim == 2 else rho0 * d**3
     m_eff = 0.5 * m if partner == "mirror" else m
-    k_p = _pair_force_scalar(d * (1 - 1e-3), d, rho0, c_s, gamma, derivative) / (1e-3 * d) ** p
+    if dim == 2:
+        force = _pair_force_scalar
+    else:
+        def force(r, d, rho0, c_s, gamma, derivative):
+            return float(sph_pair_force(r, d, rho0, c_s, gamma, 3, derivative)[0]) if r < d else 0.0
+    k_p = force(d * (1 - 1e-3), d, rho0, c_s, gamma, derivative) / (1e-3 * d) ** p
     vrel = (2.0 if partner == "mirror" else 1.0) * v_impact
     t_c = (m_eff * vrel**2 / k_p) ** (1.0 / (p + 1.0)) / vrel
     dt = 4.0 * t_c / steps
     r, vr = d, -vrel  # r_ij and dr/dt (v_n = dr/dt)
 
     def acc(r, vr):
-        f = _pair_force_scalar(r, d, rho0, c_s, gamma, derivative)
+        f = force(r, d, rho0, c_s, gamma, derivative)
         fd = normal_dashpot(vr, f, d - r, p, m_eff, zeta)
         return (f + fd - m * g) / m_eff
 
