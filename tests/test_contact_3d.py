@@ -206,3 +206,29 @@ def test_3d_sphere_dropped_on_the_floor_rebounds_with_e(e, v_in):
         assert abs(got / e - 1.0) < 0.05, got
     else:
         assert abs(got / e - 1.0) < 0.02, got
+
+
+def test_shipped_3d_contact_scene_runs_to_its_end_with_a_closed_budget():
+    """configs/collapse_3d_contact (36 spheres, the glass set of docs/contact.md sec. 7,
+    kappa_t = 2/7) runs to its end time; kinetic energy is removed by the contact laws
+    (tangential springs, rolling springs, dashpot: together > 10x the paper's Pi_ij with
+    its mu = 0.01; measured 43x) and the budget closes: |unaccounted| below 2e-2 of the
+    contact laws' dissipation (test_energy_budget_contact's CONTACT_TOL; measured
+    6.5e-3, 2026-12-18). The 3D contact table (20 slots) holds every contact (no
+    growth needed)."""
+    from sph_service.assembly import build_simulation
+    from sph_service.scene import load_scene
+
+    scene = load_scene("collapse_3d_contact")
+    sim = build_simulation(scene)
+    assert sim.dim == 3 and sim.omega.shape == (sim.n, 3) and sim.c_keys.shape[1] == 20
+    assert scene.contact.kappa_t(3) == pytest.approx(2.0 / 7.0, rel=1e-3)
+    sim.initialise()
+    sim.advance_to(scene.end_time)
+    assert sim.time == pytest.approx(scene.end_time)
+    e = sim.energy()
+    contact = e["work_tangential"] + e["work_rolling"] + e["work_dashpot"]
+    assert e["work_tangential"] < 0.0 and e["work_rolling"] < 0.0 and e["work_dashpot"] < 0.0
+    assert contact < 10.0 * e["work_dissipation"]  # both negative: the contact laws dominate
+    assert abs(e["unaccounted"]) < 2e-2 * abs(contact), e["unaccounted"] / contact
+    assert sim.c_keys.shape[1] == 20
