@@ -167,7 +167,9 @@ def test_3d_rolling_sphere_stops_within_the_predicted_distance():
     7 v0^2/(10 mu_r g) (the disc's 3/4 becomes 7/10; z = 0.496 d makes it -0.33 %).
     Measured -1.56 % (2026-12-18: the elastic spring phases at start and stop, as in
     2D), bound 4 % (2.6x); at rest (|u| < 1 % of v0, the 2D test's criterion; measured
-    5e-14) and on the line it rolled along (across: measured 2e-15 of s, bound 1e-9)."""
+    5e-14) and on the line it rolled along (across: measured 2e-15 of s, bound 1e-9).
+    Before it starts, Simulation.energy()'s kinetic is m v0^2/2 + I |omega|^2/2 with
+    m = rho0 d^3, I = m d^2/10 (to round-off, 1e-12)."""
     mu_r, v0 = 0.1, 0.3
     sim = grain_on_floor(mu_w=0.5, mu_r=mu_r, dim=3)
     sim.advance_to(0.25)
@@ -178,6 +180,10 @@ def test_3d_rolling_sphere_stops_within_the_predicted_distance():
     sim.v[0] = v0 * along3
     sim.omega[0] = np.cross([0.0, 0.0, 1.0], along3) * v0 / z
     sim.refresh_forces()
+    # the energy books a sphere: m = rho0 d^3 (a real mass), I = m d^2/10
+    assert m == pytest.approx(2600.0 * d**3, rel=1e-12)
+    kinetic = 0.5 * m * v0**2 * (1.0 + 0.1 * d * d / (z * z))
+    assert sim.energy()["kinetic"] == pytest.approx(kinetic, rel=1e-12)
     predicted = 0.5 * v0**2 * (1.0 + inertia_of(m, d, 3) / (m * z * z)) * z / (mu_r * 0.5 * d * G)
     t_stop = 2.0 * predicted / v0
     sim.advance_to(sim.time + 1.5 * t_stop)
