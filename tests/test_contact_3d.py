@@ -19,7 +19,9 @@ import pytest
 
 from sph_service.engine import stepper as st
 from sph_service.engine.contact import contact_consts, inertia_of
+from sph_service.engine.effects.contact_history import MAX_WALLS
 from sph_service.engine.effects.dashpot_calibration import drop_restitution
+from sph_service.testing.contact_pass_reference import table_of
 
 from .test_contact_engine import G, angular_momentum, check_pass_against_reference, free_cluster, full_sim
 from .test_contact_engine import grain_on_floor, rebound, settle_and_tilt
@@ -41,6 +43,10 @@ def test_3d_contact_pass_matches_reference():
     assert sim.omega.shape == (sim.n, 3) and sim.c_spring.shape[1:] == (20, 3)
     check_pass_against_reference(sim)
     assert (np.abs(sim.alpha).max(axis=0) > 0).all()  # torques about all three axes
+    # the pairs compared include ghosts of walls on both horizontal axes and the bottom lattice
+    keys = {k for row in table_of(sim).values() for k in row}
+    axes = {int(sim.walls[-1 - k, st.W_AXIS]) for k in keys if -MAX_WALLS <= k < 0}
+    assert axes == {0, 1} and any(k < -MAX_WALLS for k in keys)
 
 
 def test_3d_angular_momentum_of_an_isolated_cluster_is_conserved():
