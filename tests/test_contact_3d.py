@@ -1,8 +1,9 @@
 """The contact effects through the engine in 3D (issue 12: "disc in 2D, sphere in 3D"):
 the 2D tests of tests/test_contact_engine.py on spheres, with its helpers (dim=3).
 
-One specialisation: collapse_3d with the FULL effects and the analytic derivative
-(the shipped collapse_3d_contact has the same). A sphere: omega a 3-vector,
+Two specialisations: collapse_3d with the FULL effects and the analytic derivative
+(the shipped collapse_3d_contact has the same; every test) or the paper's composite one
+(the pass and the work signs, as in 2D). A sphere: omega a 3-vector,
 I = m d^2/10, kappa_t = 2/7, 20 contact slots. Every single-grain test runs on a
 floor whose downhill direction (or rolling direction) is PHI = 30 deg from the x axis,
 not a coordinate axis, so that the tangent, the spring, the contact velocity
@@ -33,13 +34,14 @@ ALONG = np.array([math.cos(PHI), math.sin(PHI)])
 ACROSS = np.array([-math.sin(PHI), math.cos(PHI)])
 
 
-def test_3d_contact_pass_matches_reference():
+@pytest.mark.parametrize("deriv", ["composite", "analytic"])
+def test_3d_contact_pass_matches_reference(deriv):
     """The compiled 3D contact pass = the plain reference (contact_pass_reference.
     engine_contact_reference) on a small random 3D cluster in collapse_3d's channel
     (grain, side- and end-wall ghost and bottom-lattice pairs, stored springs, random u
     and omega (n, 3)): accelerations, the three angular accelerations and the 20-slot
     table, to round-off (the 2D test's check, rtol 1e-9)."""
-    sim = full_sim("analytic", dim=3, **SMALL_3D)
+    sim = full_sim(deriv, dim=3, **SMALL_3D)
     assert sim.omega.shape == (sim.n, 3) and sim.c_spring.shape[1:] == (20, 3)
     check_pass_against_reference(sim)
     assert (np.abs(sim.alpha).max(axis=0) > 0).all()  # torques about all three axes
@@ -70,11 +72,12 @@ def test_3d_angular_momentum_of_an_isolated_cluster_is_conserved():
     assert e["work_tangential"] < 0.0 and e["work_rolling"] < 0.0 and e["work_dashpot"] < 0.0
 
 
-def test_3d_friction_and_rolling_work_never_positive_at_any_step():
+@pytest.mark.parametrize("deriv", ["composite", "analytic"])
+def test_3d_friction_and_rolling_work_never_positive_at_any_step(deriv):
     """At every step of a collapsing 3D column of spinning spheres (gate open at once),
     the booked dissipation of the tangential springs, of the rolling springs and the
     dashpot's work are each <= 0 (the 2D test's check and bound, 1e-18 J)."""
-    sim = full_sim("analytic", dim=3, gate__open_time=0.0, **SMALL_3D)
+    sim = full_sim(deriv, dim=3, gate__open_time=0.0, **SMALL_3D)
     sim.initialise()
     sim.omega[:] = np.random.default_rng(7).normal(0.0, 30.0, sim.omega.shape)
     last = sim.energy()
