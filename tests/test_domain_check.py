@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import pytest
 
-from sph_service.contact.domain_check import E_ALMOST_ELASTIC, contact_dissipation, domain_top_problem
+from sph_service.contact.domain_check import E_ALMOST_ELASTIC, contact_damping, contact_dissipation, domain_top_problem
 from sph_service.scene import load_scene
 from sph_service.scene.loading import SceneError
 
@@ -25,18 +25,25 @@ def test_named_contact_effects_with_conservative_coefficients_are_almost_elastic
     column is checked by the almost elastic rule (top >= 3.5 H_top + 2 d = 0.98 m for
     collapse_a2, H_top = 0.271 m) and a 0.9 m top (which the dissipative rule,
     2 H_top + 2 d = 0.5745 m, accepts) is refused; the name-based check accepted it. Any one coefficient that
-    dissipates (mu_f, mu_r > 0, or e below 0.994) puts it in the dissipative class, named
-    in the reasons."""
+    dissipates (mu_f, mu_r > 0, or e below 0.994) puts it in a dissipative class, named
+    in the reasons; only e below 0.994 (a normal damping) earns the dissipative rule's
+    lower top, tangential dissipation alone keeps the 2.5 H_top of the elastic rule (the
+    lab-scale frictional a = 2 column lost grains through 1.03 H_top)."""
     with pytest.raises(SceneError, match=r"geometry.domain_height: 0.9 m .* almost elastic .* needs >= 0.98"):
         contact_scene(0.0, 0.0, 1.0, 0.9)
     with pytest.raises(SceneError, match=r"almost elastic"):
         contact_scene(0.0, 0.0, E_ALMOST_ELASTIC, 0.9)  # the paper's Pi_ij restitution: not dissipative
-    for mu, mu_r, e, reason in ((0.3, 0.0, 1.0, "tangential_spring"), (0.0, 0.1, 1.0, "rolling_resistance"),
-                                (0.0, 0.0, 0.9, "restitution (e = 0.9)")):  # fmt: skip
-        sc = contact_scene(mu, mu_r, e, 0.9)
-        assert domain_top_problem(sc) is None
+    for mu, mu_r, e, reason, damping in ((0.3, 0.0, 1.0, "tangential_spring", "tangential"),
+                                         (0.0, 0.1, 1.0, "rolling_resistance", "tangential"),
+                                         (0.0, 0.0, 0.9, "restitution (e = 0.9)", "normal")):  # fmt: skip
+        sc = contact_scene(mu, mu_r, e, 1.0)
+        assert domain_top_problem(sc) is None and contact_damping(sc) == damping
         (got,) = contact_dissipation(sc)
         assert got.startswith(reason), got
+    # only a normal damping earns the dissipative rule; tangential dissipation alone keeps 2.5 H_top
+    assert domain_top_problem(contact_scene(0.0, 0.0, 0.9, 0.9)) is None
+    with pytest.raises(SceneError, match=r"0.9 m .* only tangentially dissipative \(tangential_spring .* needs >= 0.98"):
+        contact_scene(0.3, 0.0, 1.0, 0.9)
     with pytest.raises(SceneError, match=r"0.5 m .* dissipative \(restitution \(e = 0.5\)\) .* needs >= 0.5745 m"):
         contact_scene(0.0, 0.0, 0.5, 0.5)
 

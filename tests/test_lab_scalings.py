@@ -65,7 +65,8 @@ def test_domain_check_catches_the_frictionless_a4_column():
     assert domain_top_problem(load_scene("collapse_a4_friction")) is None
     assert domain_top_problem(load_scene("paper_collapse")) is None
     assert domain_top_problem(load_scene("paper_hydrostatic")) is None  # nothing set in motion
-    assert required_domain_top(1.0, 0.01, True) == pytest.approx(2.02)
+    assert required_domain_top(1.0, 0.01, "normal") == pytest.approx(2.02)
+    assert required_domain_top(1.0, 0.01, "tangential") == pytest.approx(3.52)
 
 
 def test_domain_check_refuses_a_lab_scale_almost_elastic_column_below_the_energy_bound():
@@ -74,7 +75,8 @@ def test_domain_check_refuses_a_lab_scale_almost_elastic_column_below_the_energy
     an almost elastic scene with more grains than that is refused unless its top is at
     the energy bound (every grain's potential energy above the floor into one grain),
     with a message naming the field, the reason and the height; with that top it loads.
-    A frictional twin with the old top passes (its rule is unchanged)."""
+    A frictional twin passes with that old top: only tangentially dissipative contacts
+    get the 2.5 H_top rule at any size (measured at lab scale, docs/contact.md sec. 11)."""
     from sph_service.contact import lab_scenes as lab
     from sph_service.contact.domain_check import ELASTIC_RULE_MAX_GRAINS, energy_bound_top
     from sph_service.scene.loading import SceneError
@@ -82,14 +84,15 @@ def test_domain_check_refuses_a_lab_scale_almost_elastic_column_below_the_energy
     _, text, num = lab.scene_toml("paper", 0.5, 1, 40)
     assert num["grains"] > ELASTIC_RULE_MAX_GRAINS
     scene = load_scene(tomllib.loads(text))  # the generator's energy-bound top loads
-    old_top = math.ceil(required_domain_top(num["layers"] * lab.SQRT3_2 * lab.D + 0.5 * lab.D, lab.D, False)
+    old_top = math.ceil(required_domain_top(num["layers"] * lab.SQRT3_2 * lab.D + 0.5 * lab.D, lab.D, "none")
                         / lab.D) * lab.D  # fmt: skip
     with pytest.raises(SceneError, match=r"geometry.domain_height: 1.184 m lets grains leave .* 920 grains with "
                                          r"almost elastic contacts .* energy bound, >= 14\d.\d m"):
         load_scene(tomllib.loads(text.replace(f"domain_height = {num['domain_height']:.4f}",
                                               f"domain_height = {old_top:.4f}")))  # fmt: skip
     _, ftext, fnum = lab.scene_toml("friction", 0.5, 1, 40)
-    assert fnum["domain_height"] < 1.0 and domain_top_problem(load_scene(tomllib.loads(ftext))) is None
+    # only tangentially dissipative: the 2.5 H_top rule at any size, the paper twin's refused top
+    assert fnum["domain_height"] == pytest.approx(old_top) and domain_top_problem(load_scene(tomllib.loads(ftext))) is None
     # the bound itself: two grains at rest 1 m and 3 m above a floor at 0.5 m
     assert energy_bound_top([1.0, 3.0], [[0.0, 0.0], [0.0, 0.0]], 0.5, 9.81) == pytest.approx(0.5 + 0.5 + 2.5)
     assert energy_bound_top([1.0], [[0.0, 9.81]], 0.0, 9.81) == pytest.approx(1.0 + 9.81 / 2)

@@ -12,14 +12,18 @@ a stated *rule*, derived from what the collapses reach:
 
 * open top above the column's top edge by at least ``EJECT_DISSIPATIVE`` x H_top
   (1: a grain leaving the collapse at the free-fall speed of the column's top,
-  sqrt(2 g H_top), rises H_top) when the scene dissipates at contacts
-  (:func:`contact_dissipation`: a named effect whose coefficients make it dissipate --
-  ``friction`` or ``tangential_spring`` with a friction coefficient > 0,
-  ``rolling_resistance`` with mu_r > 0, ``restitution`` with e < ``E_ALMOST_ELASTIC``);
-* by ``EJECT_ELASTIC`` x H_top (2.5) without them (almost elastic contacts: the paper's
-  mu = 0.01 gives restitution 0.994; the a = 4 column's grain passed 2.0 H_top above
-  the column's top; 2.5 is that with a 25 % margin);
-* plus 2 d in both cases (the grain's own size and the cell grid's edge).
+  sqrt(2 g H_top), rises H_top) when the scene damps normal impacts
+  (:func:`contact_damping` "normal": ``restitution`` with e < ``E_ALMOST_ELASTIC``);
+* by ``EJECT_ELASTIC`` x H_top (2.5) when its contacts dissipate only tangentially
+  ("tangential": ``friction`` or ``tangential_spring`` with a friction coefficient > 0,
+  ``rolling_resistance`` with mu_r > 0, and no normal damping) or not at all ("none":
+  almost elastic; the paper's mu = 0.01 gives restitution 0.994; the a = 4 column's
+  grain passed 2.0 H_top above the column's top; 2.5 is that with a 25 % margin).
+  Friction does not slow a grain bouncing off a wall or the floor head-on: the
+  lab-scale frictional a = 2 column (3,720 grains) lost grains through a top 1.03 H_top
+  above it in two of three packings (at 2.95 and 3.14 s), so the tangential class no
+  longer gets the dissipative rule (measured with the 2.5 x top: docs/contact.md sec. 11);
+* plus 2 d in every case (the grain's own size and the cell grid's edge).
 
 The elastic rule is an extrapolation beyond the columns it was measured on, and it
 failed on larger ones: collapse_a4 (312 grains) lost a grain at 1.60 s even with the
@@ -83,13 +87,30 @@ def contact_dissipation(scene) -> list[str]:
     return out
 
 
-def required_domain_top(column_top: float, d: float, dissipative: bool) -> float:
+def contact_damping(scene) -> str:
+    """The rule's class of a scene's contacts: "normal" when a named effect damps normal
+    impacts (``restitution`` with e < E_ALMOST_ELASTIC), "tangential" when its contacts
+    dissipate otherwise (:func:`contact_dissipation`: friction, tangential spring,
+    rolling resistance), "none" when they are almost elastic."""
+    reasons = contact_dissipation(scene)
+    if any(r.startswith("restitution") for r in reasons):
+        return "normal"
+    return "tangential" if reasons else "none"
+
+
+#: rise above the column's top per class of contact_damping, in units of its height [-]
+EJECT = {"normal": EJECT_DISSIPATIVE, "tangential": EJECT_ELASTIC, "none": EJECT_ELASTIC}
+
+
+def required_domain_top(column_top: float, d: float, damping: str) -> float:
     """Lowest open domain top [m] the rule accepts for a column whose top edge is
-    ``column_top`` [m] above the bottom row's centres, grain diameter d [m]."""
+    ``column_top`` [m] above the bottom row's centres, grain diameter d [m], contacts of
+    the class ``damping`` (:func:`contact_damping`: "normal", "tangential" or "none")."""
     if column_top <= 0.0 or d <= 0.0:
         raise ValueError("domain check: column_top and d must be > 0")
-    k = EJECT_DISSIPATIVE if dissipative else EJECT_ELASTIC
-    return column_top * (1.0 + k) + 2.0 * d
+    if damping not in EJECT:
+        raise ValueError(f"domain check: damping {damping!r} must be one of {', '.join(EJECT)}")
+    return column_top * (1.0 + EJECT[damping]) + 2.0 * d
 
 
 def energy_bound_top(y, v, floor: float, g: float) -> float:
@@ -125,9 +146,9 @@ def domain_top_problem(scene) -> str | None:
     d = scene.material.grain_diameter
     column_top = float(lay.x[:, vert].max()) + 0.5 * d
     top = float(lay.domain_hi[vert])
-    dissipative = bool(contact_dissipation(scene))
+    damping = contact_damping(scene)
     n = lay.x.shape[0]
-    if not dissipative and n > ELASTIC_RULE_MAX_GRAINS:
+    if damping == "none" and n > ELASTIC_RULE_MAX_GRAINS:
         import numpy as np
 
         floor = float(lay.x[:, vert].min()) - 0.5 * d
@@ -144,11 +165,12 @@ def domain_top_problem(scene) -> str | None:
             f"it or name a contact-dissipating effect ({', '.join(sorted(DISSIPATIVE_EFFECTS))} with a friction "
             f"or rolling coefficient > 0 or e < {E_ALMOST_ELASTIC:g}) (sph_service/contact/domain_check.py)"
         )
-    need = required_domain_top(column_top, d, dissipative)
+    need = required_domain_top(column_top, d, damping)
     if top >= need:
         return None
-    kind = ("dissipative (" + ", ".join(contact_dissipation(scene)) + ")") if dissipative else \
-        "almost elastic (no friction or contact damping)"
+    reasons = ", ".join(contact_dissipation(scene))
+    kind = {"normal": f"dissipative ({reasons})", "tangential": f"only tangentially dissipative ({reasons}; no "
+            "normal damping: restitution with e < 0.994)", "none": "almost elastic (no friction or contact damping)"}[damping]
     return (
         f"geometry.domain_height: {top:.4g} m lets grains leave through the open top; a column "
         f"{column_top:.4g} m tall with {kind} contacts needs >= {need:.4g} m "

@@ -88,9 +88,14 @@ def elastic_energy_top(layers: int, per_layer: int) -> float:
     return floor + rise + 2.5 * D
 
 
-def scene_numbers(a: float, per_layer: int, dissipative: bool = True) -> dict:
+#: each variant's class of contacts for the domain rule (domain_check.contact_damping)
+DAMPING = {"paper": "none", "friction": "tangential", "contact": "normal"}
+
+
+def scene_numbers(a: float, per_layer: int, damping: str = "normal") -> dict:
     """Everything a scene needs and its cost estimate: grains, c_s, dt at the
-    free-fall speed sqrt(2 g H_i), gate time, end time, steps, channel and domain."""
+    free-fall speed sqrt(2 g H_i), gate time, end time, steps, channel and domain
+    (its top by the domain rule for contacts of class ``damping``, :data:`DAMPING`)."""
     col = column(a, per_layer)
     H_i, L_i = col["H_i"], col["L_i"]
     c_s = sound_speed(col["layers"])
@@ -102,8 +107,8 @@ def scene_numbers(a: float, per_layer: int, dissipative: bool = True) -> dict:
     runout = max(float(runout_2d_rods(col["a"])), float(runout_lube_2005(col["a"])))
     channel = math.ceil(L_i * (1.0 + 1.5 * runout) / D) * D
     column_top = col["layers"] * SQRT3_2 * D + 0.5 * D  # above the bottom row's centres
-    if dissipative or col["per_layer"] * col["layers"] <= ELASTIC_RULE_MAX_GRAINS:
-        top = math.ceil(required_domain_top(column_top, D, dissipative) / D) * D
+    if damping != "none" or col["per_layer"] * col["layers"] <= ELASTIC_RULE_MAX_GRAINS:
+        top = math.ceil(required_domain_top(column_top, D, damping) / D) * D
     else:  # almost elastic and larger than the rule's range: the energy bound (domain_check)
         top = math.ceil(elastic_energy_top(col["layers"], col["per_layer"]) / D) * D
     n = col["per_layer"] * col["layers"]
@@ -135,7 +140,7 @@ def scene_toml(variant: str, a: float, seed: int, per_layer: int, name: str | No
     """(name, TOML text, numbers) of one scene (default name lab_<variant>_a<tag>_s<seed>)."""
     if variant not in VARIANTS:
         raise ValueError(f"variant: {variant!r} must be paper, friction or contact")
-    num = scene_numbers(a, per_layer, dissipative=variant != "paper")
+    num = scene_numbers(a, per_layer, DAMPING[variant])
     name = name or f"lab_{variant}_a{aspect_tag(a)}_s{seed}"
     effects = ["gravity", "pressure", "dissipation", "mirror_walls", "bottom_particles", "gate", "relaxation"]
     extra = ""

@@ -64,7 +64,7 @@ def lab_numbers(cfg) -> dict:
     from ..contact import lab_scenes as lab
 
     variant, a, per_layer, _ = cfg.lab
-    return lab.scene_numbers(float(a), int(per_layer), dissipative=variant != "paper")
+    return lab.scene_numbers(float(a), int(per_layer), lab.DAMPING[variant])
 
 
 def lab_collapse_scene(cfg, dur):
