@@ -147,7 +147,7 @@ TINY = {"end_time": 0.01, "geometry.layers": 2, "geometry.per_layer": 2, "geomet
 ERROR_CODES = {"bad_request", "unsupported_protocol", "invalid_scene", "not_found", "queue_full",
                "shutting_down", "wildcard_refused", "unavailable", "storage_unavailable"}
 FUZZ_LIMITS = ["--max-end-time", "0.05", "--max-particles", "5000", "--max-frames", "10000",
-               "--max-request-bytes", "65536"]
+               "--max-request-bytes", "65536", "--max-grid-cells", "50000"]
 #: what the fuzz may add to the service's resident memory [MiB] (docs/reliability.md)
 RSS_GROWTH_BOUND_MIB = 64
 

@@ -69,3 +69,40 @@ def test_cell_list_is_a_permutation_in_cell_order():
     assert np.all(np.diff(cell_of[order]) >= 0)
     for c in range(g.n_cells):
         assert np.all(cell_of[order[start[c] : start[c + 1]]] == c)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("reach", [1, 2])
+def test_grains_above_the_grids_top_share_its_top_row_and_keep_their_pairs(dim, reach):
+    """The engine's grid reaches only geometry.grid_top (a tall open domain costs no
+    cells): grains above it are binned into the top row (cell_index clamps). Every pair
+    within H is still found, exactly as by brute force, with most grains far above the
+    grid (heights up to 30 x its top) and a cluster straddling its top edge."""
+    rng = np.random.default_rng(3)
+    n, H = 500, 0.1
+    x = rng.uniform(0.0, 1.0, (n, dim))
+    x[: n // 2, -1] = rng.uniform(1.0, 30.0, n // 2)  # far above the grid
+    x[n // 2 : n // 2 + 100, -1] = rng.uniform(0.7, 1.3, 100)  # across its top edge
+    x[n // 2 + 100 : n // 2 + 200] = x[n // 2 + 100 : n // 2 + 200] * 0.05 + np.array([0.5] * (dim - 1) + [20.0])  # a dense cluster up high
+    hi = np.ones(dim)
+    got = pairs_cell_list(x, H, np.zeros(dim), hi, reach)
+    ref = pairs_brute_force(x, H)
+    assert (x[:, -1] > 1.0).sum() > n // 2 and got.shape[0] > n
+    np.testing.assert_array_equal(got, ref)
+
+
+def test_a_tall_open_top_costs_no_cells_and_changes_no_bit():
+    """paper_collapse with a 200 m open top (the domain rule's energy bound is of that
+    order at lab scale) gets the grid of its 1 m top (geometry.grid_top: 0.48 m, three
+    column heights), the same cell count in the cost estimate, and the same collapse bit
+    for bit (no grain rises above the grid in these steps)."""
+    from sph_service.assembly.cost import estimate_cost
+    from tests._scenes import scene, sim_of
+
+    low, tall = sim_of("paper_collapse"), sim_of("paper_collapse", geometry__domain_height=200.0)
+    assert tall.dom_hi[-1] == 200.0 and tall.grid.n_cells == low.grid.n_cells
+    assert estimate_cost(scene("paper_collapse", geometry__domain_height=200.0)).grid_cells == tall.grid.n_cells
+    for sim in (low, tall):
+        sim.initialise()
+        sim.advance_to(0.25)  # the gate opens at 0.2 s
+    assert np.array_equal(low.x, tall.x) and np.array_equal(low.v, tall.v)

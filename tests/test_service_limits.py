@@ -55,7 +55,8 @@ def test_caps_are_decided_at_submission(fuzz_svc):
         ({"geometry.kind": "block", "end_time": 0.01}, "geometry.kind", "has no gate"),
         ({"limits.max_particles": 100, "end_time": 0.01}, "geometry", "limits.max_particles = 100"),
         ({"limits.max_memory": 100_000, "end_time": 0.01}, "geometry", "limits.max_memory"),
-        ({"geometry.domain_height": 1e4, "end_time": 0.01}, "geometry", "limits.max_grid_cells"),
+        # a long channel (the grid reaches only geometry.grid_top vertically: a tall top costs no cells)
+        ({"geometry.channel_length": 60.0, "end_time": 0.01}, "geometry", "limits.max_grid_cells = 50000"),
     ]
     for overrides, field, words in cases:
         with pytest.raises(ProtocolError) as exc:

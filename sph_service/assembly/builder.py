@@ -116,7 +116,7 @@ def build_simulation(scene) -> Simulation:
     meta = Meta(
         name=scene.name, dim=dim, grain_diameter=spacing, gravity=gravity, wall_names=tuple(names),
         gate_index=gate_index, pipeline=scene.pipeline, column_width=lay.column_width,
-        column_height=lay.column_height,
+        column_height=lay.column_height, grid_top=lay.grid_top,
     )  # fmt: skip
     dtype = np.float32 if scene.integrator.precision == "float32" else np.float64
     bottom = lay.bottom if lay.bottom is not None else np.zeros((0, dim))

@@ -72,13 +72,17 @@ def estimate_cost(scene) -> Cost:
     steps = scene.end_time * scene.material.sound_speed / (scene.integrator.courant * spacing)
 
     # the grid of Simulation.set_neighbour_skin (neighbours.Grid over the domain padded
-    # by the list radius H + skin, cells of side (H + skin) / reach)
+    # by the list radius H + skin, cells of side (H + skin) / reach; vertically up to
+    # the plan's grid_top, geometry.grid_top)
     h = scene.kernel.smoothing_scale * spacing
     H = SUPPORT[KERNELS[scene.kernel.kind]] * h + DEFAULT_SKIN * scene.material.grain_diameter
     reach = st.cell_reach(spec)
     cell = H / reach
     cells = 1
-    for lo, hi in zip(plan.domain_lo, plan.domain_hi):
+    tops = list(plan.domain_hi)
+    if plan.grid_top > 0.0:
+        tops[-1] = min(tops[-1], plan.grid_top)
+    for lo, hi in zip(plan.domain_lo, tops):
         extent = (hi + H) - (lo - H)
         cells *= int(math.floor(extent / cell)) + 1 + 2 * PAD
 

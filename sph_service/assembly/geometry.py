@@ -50,6 +50,7 @@ class Layout:
     cell_volume: float = 1.0
     column_width: float = 0.0
     column_height: float = 0.0
+    grid_top: float = 0.0  # [m] the cell grid's vertical extent (grid_top(); 0: the domain's top)
 
 
 def hex_layers(per_layer: int, layers: int, s: float, x0: float = 0.0) -> np.ndarray:
@@ -92,6 +93,18 @@ class LayoutPlan:
     walls: tuple[str, ...]  # mirror walls, by name
     domain_lo: tuple[float, ...]
     domain_hi: tuple[float, ...]
+    grid_top: float = 0.0  # [m] the cell grid's vertical extent (grid_top(); 0: the domain's top)
+
+
+def grid_top(column_height: float, top: float, d: float) -> float:
+    """How high [m] the neighbour grid's cells reach for a column of ``column_height`` [m]
+    standing on the floor in a domain ``top`` [m] high, grain diameter d [m]: the default
+    domain top's height, max(3 H, H + 10 d), or the domain's top if lower. A grain above
+    it is binned into the grid's top row (neighbours.cell_index clamps): the search stays
+    exact, since two grains within the search radius are in the same or adjacent rows,
+    and a tall open top (the domain rule's, contact/domain_check.py: the energy bound is
+    150 m and more at lab scale) costs no cells. Only the grains up there share rows."""
+    return min(top, max(3.0 * column_height, column_height + 10.0 * d))
 
 
 def _lattice_extent(kind: str, dim: int, n: int, L: int, s: float) -> tuple[tuple, tuple]:
@@ -170,7 +183,7 @@ def check_geometry(scene) -> LayoutPlan:
     nbx = bottom_count(length, s)  # as build_layout lays them out
     nby = bottom_count(width, s) if dim == 3 else 1
     hi = (length, top) if dim == 2 else (length, width, top)
-    return LayoutPlan(grains, nbx * nby, tuple(walls), (0.0,) * dim, hi)
+    return LayoutPlan(grains, nbx * nby, tuple(walls), (0.0,) * dim, hi, grid_top(height, top, d))
 
 
 def build_layout(scene) -> Layout:
@@ -289,7 +302,7 @@ def _column(scene, dim, d, s) -> Layout:
     return Layout(
         x=x, v=np.zeros_like(x), walls=walls, gate_name="gate" if is_collapse else None,
         bottom=bottom, bottom_origin=b_origin, bottom_count=b_count, domain_lo=lo, domain_hi=hi,
-        cell_volume=cell_volume, column_width=width, column_height=height,
+        cell_volume=cell_volume, column_width=width, column_height=height, grid_top=grid_top(height, top, d),
     )  # fmt: skip
 
 

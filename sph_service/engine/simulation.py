@@ -86,6 +86,7 @@ class Meta:
     pipeline: tuple[str, ...]
     column_width: float = 0.0  # [m]
     column_height: float = 0.0  # [m]
+    grid_top: float = 0.0  # [m] the cell grid's vertical extent (assembly/geometry.grid_top; 0: the domain's top)
     extra: dict = field(default_factory=dict)
 
 
@@ -181,7 +182,10 @@ class Simulation:
         H = float(self.params[st.P_SUPPORT])
         reach = st.cell_reach(spec)
         R = H + skin
-        self.grid = Grid(self.dom_lo - R, self.dom_hi + R, R / reach, reach)
+        hi = self.dom_hi.copy()
+        if self.meta.grid_top > 0.0:  # grains above share the top row (geometry.grid_top)
+            hi[-1] = min(hi[-1], self.meta.grid_top)
+        self.grid = Grid(self.dom_lo - R, hi + R, R / reach, reach)
         self.cell_start = np.zeros(self.grid.n_cells + 1, dtype=np.int64)
         self.bcell_start = np.zeros(self.grid.n_cells + 1, dtype=np.int64)
         n_list = n if spec.pressure else 0
