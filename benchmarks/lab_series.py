@@ -102,7 +102,7 @@ def main(argv=None) -> int:
     configure_threads()
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--variants", default="friction,contact",
-                    help="comma list of friction, contact (the sweep's; paper: --summarise-only, its stored rows)")
+                    help="comma list of paper, friction, contact")
     ap.add_argument("--aspect", default="0.5,1,2,4,8", help="comma list of nominal a")
     ap.add_argument("--seeds", default="1,2,3", help="jitter seeds of every a below 8")
     ap.add_argument("--seeds-a8", default="1", help="jitter seeds of a = 8")

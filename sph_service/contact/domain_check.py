@@ -37,9 +37,9 @@ y_floor + E / (m g), with E = sum_i m g (y_i - y_floor) + m |u_i|^2 / 2 the init
 energy above the floor, if the model does not create energy (the analytic derivative's
 bottom-row fit creates a few per cent, docs/model.md finding 3; the bound is then not
 rigorous either, and a grain that still leaves stops the run with the divergence
-message). Otherwise it is refused with that reason: at lab scale that top is 150-600 m
-(a = 0.5-1), which the dense cell grid cannot afford, so such a scene should name a
-contact-dissipating effect instead.
+message). Otherwise it is refused with that reason. At lab scale that top is 150-600 m
+(a = 0.5-1) and more; it costs no grid cells (the neighbour grid stops at
+geometry.grid_top), only the grains that rise that high share its top row.
 
 A closed top (a mirror wall; not in the schema yet) would make the check unnecessary.
 The scene schema runs it (sph_service/scene/schema.py, Scene._check): such a scene does not load.

@@ -21,8 +21,8 @@ lab_<variant>_a<tag>, seed 1: the sweep's ensemble sets the seed). Choices (docs
   runouts beyond the gate -- rounded up to a whole grain; domain top from
   :func:`sph_service.contact.domain_check.required_domain_top` (no grain can leave), for
   the almost elastic ``paper`` variant the energy bound (:func:`elastic_energy_top`:
-  the rule's k = 2.5 failed at lab scale, domain_check), so that variant is not in the
-  sweep set (:data:`SWEEP_VARIANTS`: its tops of 150 m and more are not affordable);
+  the rule's k = 2.5 failed at lab scale, domain_check; its tops of 150 m and more cost no
+  cells: the neighbour grid stops at geometry.grid_top);
 * settling with relaxation until the gate opens at t_gate = max(0.4 s, 40 H_i / c_s);
   end time t_gate + 6 tau with tau = sqrt(H_i / g) (the issue's "at rest within 6 tau");
 * jitter 0.05 d with seeds for ensembles of >= 3 packings.
@@ -226,10 +226,10 @@ frame_interval = 0.02     # [s]
     return name, text, num
 
 
-#: variants of the lab series sweep: the paper-faithful one is left out since its scenes
-#: need the energy-bound top (domain_check: 150 m at a = 0.5, 620 m at a = 1, km beyond),
-#: which the dense cell grid cannot afford; its stored rows stay in the summary
-SWEEP_VARIANTS = ("friction", "contact")
+#: variants of the lab series sweep. The paper-faithful scenes have the energy-bound top
+#: (domain_check: 150 m at a = 0.5, 620 m at a = 1, km beyond); the neighbour grid stops
+#: at geometry.grid_top, so such a top costs no cells (a = 1: 50 s of CPU for its case)
+SWEEP_VARIANTS = ("paper", "friction", "contact")
 
 
 def write_sweep_scenes(out: Path, variants=SWEEP_VARIANTS, aspects=(0.5, 1, 2, 4, 8), per_layer: int = 40) -> list[Path]:
