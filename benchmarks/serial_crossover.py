@@ -2,6 +2,7 @@
 
     python benchmarks/serial_crossover.py                              # N = 500 .. 16000, 2 threads
     python benchmarks/serial_crossover.py --sizes 1000,4000 --threads 2 --rounds 5 --out FILE
+    python benchmarks/serial_crossover.py --scene configs/sweeps/lab_series/lab_contact_a2.toml --sizes 800,1600,3720
 
 Per N: benchmarks/engine.py's 2D tank widened to about N grains (tank_scene: per_layer x
 layers, jittered by 10 % of d, 20 steps before timing), built twice: one run by the
@@ -10,6 +11,14 @@ stepper's serial twin, one by its parallel compilation (stepper.make_stepper), o
 the serial one first in even rounds and second in odd ones, so that a change of load
 hits both; a figure is the best round, in ns per particle-step. ``parallel_over_serial``
 below 1: the parallel loops are faster at that N, where SERIAL_BELOW should lie below.
+
+``--scene S`` (a shipped scene's name or a TOML path, a column: ``geometry.layers`` x
+``geometry.per_layer``): that scene instead of the tank, cut to about N grains by its
+number of layers (its grains per layer kept; N beyond the scene's own: more layers),
+timed from its start (its columns settle under gravity, gate closed), 20 steps first:
+e.g. the contact-physics issue's a = 2 lab column (rotation, tangential springs,
+rolling resistance, restitution: each grain's step several times a resting tank's,
+benchmarks/results/contact_cost.json), where the parallel loops may pay below SERIAL_BELOW.
 
 Both compilations make the same steps: the per-grain sums are the same loops in the
 same order, only the reductions of the bookings (acc[]) are summed in another order,
@@ -37,19 +46,32 @@ def tank_shape(n: int) -> tuple[int, int]:
     return per_layer, max(2, int(round(n / per_layer)))
 
 
-def crossover(n_target: int, threads: int, rounds: int, steps: int | None = None) -> dict:
+def scene_cut(source: str, n: int):
+    """The column scene ``source`` with about n grains: its grains per layer, n / that layers."""
+    from sph_service.scene import load_scene
+
+    scene = load_scene(source)
+    per_layer = scene.geometry.per_layer
+    return load_scene(source, {"geometry.layers": max(2, int(round(n / per_layer)))})
+
+
+def crossover(n_target: int, threads: int, rounds: int, steps: int | None = None, scene_source: str | None = None) -> dict:
     import numba
     import numpy as np
 
     import engine
     from sph_service.assembly import build_simulation
 
-    scene = engine.tank_scene(*tank_shape(n_target))
+    scene = scene_cut(scene_source, n_target) if scene_source else engine.tank_scene(*tank_shape(n_target))
     sims = {}
     for label, parallel in (("serial", False), ("parallel", True)):
         sim = build_simulation(scene)
         sim.parallel = parallel  # (stepper.make_stepper's choice, read at every call)
-        engine.start(sim, False)
+        if scene_source:
+            sim.initialise()
+            sim.advance_to(1e3, max_steps=20)
+        else:
+            engine.start(sim, False)
         sims[label] = sim
     numba.set_num_threads(threads)
     n = sims["serial"].n
@@ -76,6 +98,8 @@ def main(argv=None) -> dict:
     ap.add_argument("--threads", type=int, default=2, help="numba threads of both runs (default 2)")
     ap.add_argument("--rounds", type=int, default=5, help="timed calls per compilation; the best is kept")
     ap.add_argument("--steps", type=int, default=None, help="steps per timed call (default 3e6 / N, 20 to 2000)")
+    ap.add_argument("--scene", default=None, help="a column scene (shipped name or TOML path) cut to each N by its "
+                    "layers, instead of the tank (module docstring)")
     _evidence.add_out_argument(ap)
     args = ap.parse_args(argv)
     import numba
@@ -88,9 +112,10 @@ def main(argv=None) -> dict:
     meta = _evidence.start(argv)
     from sph_service.engine.simulation import SERIAL_BELOW
 
-    rows = [crossover(s, args.threads, args.rounds, args.steps) for s in sizes]
+    rows = [crossover(s, args.threads, args.rounds, args.steps, args.scene) for s in sizes]
     faster = [r["n"] for r in rows if r["parallel_over_serial"] < 1.0]
-    result = {"scene": "tank_scene (benchmarks/engine.py), widened", "serial_below": SERIAL_BELOW, "sizes": rows,
+    what = f"{args.scene}, cut by its layers" if args.scene else "tank_scene (benchmarks/engine.py), widened"
+    result = {"scene": what, "serial_below": SERIAL_BELOW, "sizes": rows,
               "smallest_n_parallel_faster": min(faster) if faster else None}  # fmt: skip
     return _evidence.finish(result, meta, args.out, indent=1)
 

@@ -3,6 +3,7 @@
     python benchmarks/vs_pysph.py --install          # once: PySPH into .venv-pysph (minutes)
     python benchmarks/vs_pysph.py [--venv PATH] [--tf 1.0] [--threads 1,2] [--out FILE]
     python benchmarks/vs_pysph.py --engine-only --tf 0.2 --threads 1   # this engine's two runs only
+    python benchmarks/vs_pysph.py --engine-only --skins 0.1,0.2,0.3 --threads 1   # the list's skin scanned
 
 Not part of CI. The problem, the same for both codes:
 
@@ -90,7 +91,8 @@ def engine_simulation(prm, density):
     return build_simulation(scene)
 
 
-def engine_run(prm, threads, density):
+def engine_run(prm, threads, density, skin=None):
+    """One timed run of this engine (skin: the neighbour list's skin in d; None: the engine's default)."""
     import numba
     import numpy as np
 
@@ -98,15 +100,18 @@ def engine_run(prm, threads, density):
     s = dx / HEX
     numba.set_num_threads(threads)
     sim = engine_simulation(prm, density)
+    if skin is not None:
+        sim.set_neighbour_skin(skin * s)  # (the tank's grain diameter d is the spacing s)
     sim.initialise()
     sim.advance_to(1e3, max_steps=20)  # compile or load, and the first steps (as PySPH's skip)
-    t0, s0 = time.perf_counter(), sim.step
+    t0, s0, b0 = time.perf_counter(), sim.step, sim.list_rebuilds
     sim.advance_to(prm["tf"])
     wall = time.perf_counter() - t0
     steps = sim.step - s0
     o = np.argsort(sim.ids)
     acc = pressure_accuracy(sim.x[o, 1], sim.p[o], math.sqrt(3) / 2 * s, ny * dx)
-    return {"code": f"sph-service ({density})", "threads": threads, "n_fluid": sim.n, "steps_timed": steps,
+    return {"code": f"sph-service ({density})", "threads": threads, "skin_d": sim.neighbour_skin / s,
+            "list_rebuilds_per_step": (sim.list_rebuilds - b0) / max(sim.step - s0, 1), "n_fluid": sim.n, "steps_timed": steps,
             "wall_s": wall, "particle_steps_per_s": sim.n * steps / wall, "dt": sim.time / sim.step,
             "accuracy_rms_over_rho0gH": acc[0], "accuracy_rel_rms_lower_half": acc[1]}  # fmt: skip
 
@@ -146,7 +151,11 @@ def main(argv=None) -> int:
     ap.add_argument("--out", help="write the JSON result here too")
     ap.add_argument("--engine-only", action="store_true",
                     help="this engine's runs only (summation, continuity), no PySPH: for A/B of the engine")
+    ap.add_argument("--skins", help="with --engine-only: this engine's runs at each of these neighbour-list skins, in d "
+                    "(comma-separated; default: the engine's skin)")
     args = ap.parse_args(argv)
+    if args.skins and not args.engine_only:
+        ap.error("--skins: only with --engine-only (the comparison with PySPH runs at the engine's default)")
     if args.install:
         install(args.venv)
         return 0
@@ -160,8 +169,9 @@ def main(argv=None) -> int:
     for th in (int(t) for t in args.threads.split(",")):
         if not args.engine_only:
             runs.append(pysph_run(prm, th, python))
-        for density in ("summation", "continuity"):
-            runs.append(engine_run(prm, th, density))
+        for skin in [float(k) for k in args.skins.split(",")] if args.skins else [None]:
+            for density in ("summation", "continuity"):
+                runs.append(engine_run(prm, th, density, skin))
         print(json.dumps(runs[-3:], indent=1), file=sys.stderr)
     ratios = {}
     for r in runs:

@@ -27,3 +27,16 @@ def test_serial_twin_and_parallel_loop_make_the_same_steps():
     assert row["same_state"]
     assert 100 <= row["n"] <= 140 and row["threads"] == threads and row["steps_per_round"] == 20
     assert row["ns_per_particle_step_serial"] > 0 and row["ns_per_particle_step_parallel"] > 0
+
+
+def test_a_scene_cut_to_n_grains_keeps_its_layers_width_and_effects():
+    """--scene: the a = 2 lab column (40 grains a layer, the contact effects) cut to about
+    N grains by its layers; its effects and grains per layer unchanged."""
+    from sph_service.scene import load_scene
+
+    src = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "configs", "sweeps",
+                       "lab_series", "lab_contact_a2.toml")  # fmt: skip
+    full = load_scene(src)
+    cut = serial_crossover.scene_cut(src, 400)
+    assert cut.geometry.per_layer == full.geometry.per_layer == 40 and cut.geometry.layers == 10
+    assert cut.effects == full.effects and "tangential_spring" in cut.effects
