@@ -11,8 +11,7 @@ import functools
 from numba import njit, prange
 
 from sph_service.engine import stepper as st
-from sph_service.engine.continuity import (continuity_density, continuity_density_serial, continuity_memory,
-                                           continuity_memory_serial)  # fmt: skip
+from sph_service.engine.continuity import continuity_start, continuity_start_serial
 from sph_service.engine.contact import contact_structure
 from sph_service.engine.effects.bottom_particles import bottom_excess, bottom_pressure
 from sph_service.engine.effects.gate import gate_removal_energy, move_gate
@@ -140,20 +139,17 @@ def make_drivers(spec, parallel: bool) -> dict:
             update_ghosts(x, v, walls, H, VERT, n_fixed, n_b, bx, bv, bsrc, bwall, far)
 
     def d_density(n, order, xs, bx, nbr, nbr_n, near, near_n, nbr_f, nbr_w, summed, pconsts, m, inv_hd, rho0, c2,
-                  gamma, rho, p, rs, irs, ps):  # fmt: skip
+                  gamma, advance, cscale, cont_t, inv_old, brho, rho, p, rs, irs, ps):  # fmt: skip
         ENGINE  # noqa: B018 (the engine's digest, into the closure)
         pair_sums(PS, n, order, xs, bx, nbr, nbr_n, near, near_n, nbr_f, nbr_w, summed, W0, pconsts, m, inv_hd, rho0, c2,
-              gamma, rho, p, rs, irs, ps)  # fmt: skip
+                  gamma, advance, cscale, cont_t, inv_old, brho, rho, p, rs, irs, ps)  # fmt: skip
 
-    def d_cont_density(n, m, h, rho0, c2, gamma, rho, p, cont_t, rs, irs, ps, tmp_sca, order, near, near_n, nbr_w,
-                       brho, bsrc, n_fixed, n_b):  # fmt: skip
+    def d_cont_start(n, rho, tmp_sca, order, brho, bsrc, n_fixed, n_b):
         ENGINE  # noqa: B018 (the engine's digest, into the closure)
-        continuity_density(n, m, DIM, rho0, c2, gamma, h, rho, p, cont_t, rs, irs, ps, tmp_sca, order, near, near_n, nbr_w, brho,
-              bsrc, n_fixed, n_b)  # fmt: skip
+        continuity_start(n, rho, tmp_sca, order, brho, bsrc, n_fixed, n_b)
 
-    def d_cont_memory(n, m, h, cont_t, irs, order, near, near_n, nbr_w, brho):
-        ENGINE  # noqa: B018 (the engine's digest, into the closure)
-        continuity_memory(n, m, DIM, h, cont_t, irs, order, near, near_n, nbr_w, brho)
+    def d_cscale(m, h, dim):
+        return m / h**dim  # (the stepper's continuity scale: a run-time power)
 
     def d_after_density(x, p, rho, order, cell_start, origin, inv_cell, shape, strides, b_origin, b_count, d, params,
                         bin_acc, bp, brho, bsrc, n_fixed, n_b, rho0, c2, gamma, skin):  # fmt: skip
@@ -169,17 +165,19 @@ def make_drivers(spec, parallel: bool) -> dict:
     PAIR_KEY = pair_forces(spec)[1]  # the stepper's composed force pass (engine/hooks.py): its key
 
     def d_forces(n, x, v, rho, p, ids, xs, vs, rs, irs, ps, bx, bv, brho, bp, bsrc, bwall, walls, order, dom_lo, dom_hi,
-                 near, near_n, nbr_f, consts, a, a_fric, a_diss, a_bnd, books, params, n_fixed, H, flag, rho_max,
-                 pair_c):  # fmt: skip
+                 near, near_n, nbr_f, nbr_w, cont_t, cscale, consts, a, a_fric, a_diss, a_bnd, books, params, n_fixed,
+                 H, flag, rho_max, pair_c):  # fmt: skip
         ENGINE  # noqa: B018 (the engine's digest, into the closure)
         PAIR_KEY  # noqa: B018 (the composed force pass's key, into the closure)
         n_bad = 0
         for i in prange(n):
             if PRESSURE:
-                ai0, ai1, ai2, bi0, bi1, bi2, t0, t1, t2, pq = grain_forces(
+                ai0, ai1, ai2, bi0, bi1, bi2, t0, t1, t2, pq, wt = grain_forces(
                     i, S, x, v, rho, p, ids, xs, vs, rs, irs, ps, bx, bv, brho, bp, bsrc, bwall, walls, order, dom_lo,
-                    dom_hi, near, near_n, nbr_f, pair_c, consts,
+                    dom_hi, near, near_n, nbr_f, nbr_w, pair_c, consts,
                 )  # fmt: skip
+                if CONT:
+                    cont_t[i] = cscale * wt
             else:
                 ai0 = ai1 = ai2 = bi0 = bi1 = bi2 = t0 = t1 = t2 = 0.0
                 pq = pair_zero_terms()
@@ -254,7 +252,7 @@ def make_drivers(spec, parallel: bool) -> dict:
         return consts, pconsts, inv_hd, H2
 
     drivers = (d_consts, d_kick_drift, d_bin, d_permute, d_cell_copy, d_ghosts_made, d_list, d_update_ghosts, d_density,
-               d_cont_density, d_cont_memory, d_after_density, d_forces, d_after_forces, d_kick2)  # fmt: skip
+               d_cont_start, d_cscale, d_after_density, d_forces, d_after_forces, d_kick2)  # fmt: skip
     if parallel:  # (the drivers without a loop of their own only call parallel passes)
         loops = (d_kick_drift, d_bin, d_permute, d_cell_copy, d_list, d_forces, d_kick2)
         return {f.__name__[2:]: njit(cache=True, parallel=f in loops, nogil=True)(f) for f in drivers}
@@ -265,6 +263,6 @@ def make_drivers(spec, parallel: bool) -> dict:
 
 
 #: the parallel passes the drivers call, and the serial twins the serial drivers call instead
-SERIAL_TWINS = {"pair_sums": pair_sums_serial, "continuity_density": continuity_density_serial,
-                "continuity_memory": continuity_memory_serial, "pair_form_excess": pair_form_excess_serial,
+SERIAL_TWINS = {"pair_sums": pair_sums_serial, "continuity_start": continuity_start_serial,
+                "pair_form_excess": pair_form_excess_serial,
                 "permute_rows": permute_rows_serial}  # fmt: skip

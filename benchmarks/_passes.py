@@ -25,7 +25,8 @@ Passes (the keys of ``ns_per_particle_step``):
 * each step: ``kick_drift`` (the walls' and gate's move, integrate.kick_drift with its
   bookings, the rebuild test), ``cell_copy`` (x, u into cell order, at skin 0 only: with a skin
   the grains are in cell order; at a rebuild the walls' bits), ``density`` (pairs.pair_sums: the sum (10) or, with continuity, the pair W_c and
-  the compact list), ``continuity`` (its two passes), ``forces`` (the force loop of the
+  the compact list), ``continuity`` (its density pass; the next step's old sum T is summed in the
+  force pass), ``forces`` (the force loop of the
   stepper: forces.grain_forces, the stores, body forces, divergence checks),
   ``boundary`` (ghosts follow their grains, the bottom row's fit, the ghosts' densities,
   the walls' power, the bottom row's and the pair form's excess shares, the gate's
@@ -89,6 +90,7 @@ class PassStep:
         spec, p = sim.spec, sim.params
         self.h, self.H, self.d, self.m, self.c = (float(p[k]) for k in (st.P_H, st.P_SUPPORT, st.P_D, st.P_MASS, st.P_C))
         self.rho0, self.gamma, self.c2 = float(p[st.P_RHO0]), float(p[st.P_GAMMA]), self.c * self.c
+        self.cscale = self.D["cscale"](self.m, self.h, sim.dim)  # continuity's m / h^D (as the stepper's)
         self.consts, self.pconsts, self.inv_hd, self.H2 = self.D["consts"](p)
         self.pair_c = pair_constants(spec, p)  # the pair terms' constants (engine/hooks.py)
         self.cont = st.stores_pair_wc(spec)
@@ -156,25 +158,22 @@ class PassStep:
             D["update_ghosts"](sim.x, sim.v, sim.walls, H, n_fixed, n_b, sim.bx, sim.bv, sim.bsrc, sim.bwall, far)
             marks.append(("boundary", marks[-1][2], clock()))
             if sim.spec.pressure:
-                D["density"](n, sim.order, xs, sim.bx, sim._nbr, sim._nbr_n, sim._near, sim._near_n, sim._nbr_f,
-                             sim._nbr_w, summed, self.pconsts, m, self.inv_hd, rho0, c2, gamma, sim.rho, sim.p,
-                             rs, sim._irs, ps)  # fmt: skip
-                marks.append(("density", marks[-1][2], clock()))
-                if self.cont and not frozen:
-                    D["cont_density"](n, m, h, rho0, c2, gamma, sim.rho, sim.p, sim.cont_t, rs, sim._irs, ps,
-                                      sim.tmp_sca, sim.order, sim._near, sim._near_n, sim._nbr_w, sim.brho, sim.bsrc,
-                                      n_fixed, n_b)  # fmt: skip
+                advance = self.cont and not frozen
+                if advance:
+                    D["cont_start"](n, sim.rho, sim.tmp_sca, sim.order, sim.brho, sim.bsrc, n_fixed, n_b)
                     marks.append(("continuity", marks[-1][2], clock()))
+                D["density"](n, sim.order, xs, sim.bx, sim._nbr, sim._nbr_n, sim._near, sim._near_n, sim._nbr_f,
+                             sim._nbr_w, summed, self.pconsts, m, self.inv_hd, rho0, c2, gamma, advance, self.cscale,
+                             sim.cont_t, sim.tmp_sca, sim.brho, sim.rho, sim.p, rs, sim._irs, ps)  # fmt: skip
+                marks.append(("density", marks[-1][2], clock()))
                 D["after_density"](sim.x, sim.p, sim.rho, sim.order, sim.cell_start, origin, inv_cell, shape, strides,
                                    sim.b_origin, sim.b_count, self.d, p, sim.bin_acc, sim.bp, sim.brho, sim.bsrc,
                                    n_fixed, n_b, rho0, c2, gamma, skin)  # fmt: skip
                 marks.append(("boundary", marks[-1][2], clock()))
-            if self.cont:
-                D["cont_memory"](n, m, h, sim.cont_t, sim._irs, sim.order, sim._near, sim._near_n, sim._nbr_w, sim.brho)
-                marks.append(("continuity", marks[-1][2], clock()))
             n_bad = D["forces"](n, sim.x, sim.v, sim.rho, sim.p, sim.ids, xs, vs, rs, sim._irs, ps,
                                 sim.bx, sim.bv, sim.brho, sim.bp, sim.bsrc, sim.bwall, sim.walls, sim.order,
-                                sim.dom_lo, sim.dom_hi, sim._near, sim._near_n, sim._nbr_f, self.consts, sim.a,
+                                sim.dom_lo, sim.dom_hi, sim._near, sim._near_n, sim._nbr_f, sim._nbr_w, sim.cont_t,
+                                self.cscale, self.consts, sim.a,
                                 sim.a_fric, sim.a_diss, sim.a_bnd, books, p, n_fixed, H, sim._flag,
                                 p[st.P_RHO_MAX], self.pair_c)  # fmt: skip
             marks.append(("forces", marks[-1][2], clock()))

@@ -100,6 +100,46 @@ def test_steps_match_reference_with_pairs_crossing_the_support(deriv, kernel):
     assert crossings > 20
 
 
+@pytest.mark.parametrize("kernel", [{}, {"kernel__kind": "wendland_c2", "kernel__smoothing_scale": 1.3}])
+def test_fused_sums_match_the_continuity_passes(kernel):
+    """The stepper sums S^new in its density pass (pairs.pair_sums, over the whole list)
+    and the next step's old sum T in its force pass (forces.grain_forces), pair after
+    pair: the passes continuity_density and continuity_memory over the step's compact
+    list give the same values to round-off (their four partial sums; ~6-20 positive
+    terms a grain: a few ulp, 1e-13 allowed; measured 6.6e-16 for T on vs_pysph's tank).
+    A step without a list rebuild, walls and the bottom row on, grains moving."""
+    from sph_service.engine.continuity import continuity_density_serial, continuity_memory_serial
+
+    sim = _collapse("analytic", **kernel)
+    rng = np.random.default_rng(4)
+    sim.x[:] *= 1 - 0.03
+    sim.initialise()
+    sim.v[:] = rng.normal(0.0, 0.05, sim.v.shape)
+    sim.refresh_forces()
+    sim.advance_to(1e3, max_steps=3)  # (the compact arrays at their width: the step's own stay in sim)
+    for _ in range(20):  # the first step without a list rebuild
+        rho0, brho0, t0 = sim.rho.copy(), sim.brho.copy(), sim.cont_t.copy()
+        builds = sim.list_rebuilds
+        sim.advance_to(1e3, max_steps=1)
+        if sim.list_rebuilds == builds:
+            break
+    assert sim.list_rebuilds == builds and sim._near_n.max() <= sim._near.shape[1] and sim.n_fixed > 0
+    n, m, h, dim = sim.n, sim.params[st.P_MASS], sim.params[st.P_H], sim.dim
+    n_b = int(sim.status[3])
+    assert n_b > sim.n_fixed  # ghosts of the walls too
+    rho, p, rs, irs, ps, tmp = (np.zeros(n) for _ in range(6))
+    rho[:] = rho0
+    continuity_density_serial(n, m, dim, sim.params[st.P_RHO0], sim.params[st.P_C] ** 2, sim.params[st.P_GAMMA], h,
+                              rho, p, t0, rs, irs, ps, tmp, sim.order, sim._near, sim._near_n, sim._nbr_w, brho0,
+                              sim.bsrc, sim.n_fixed, n_b)  # fmt: skip
+    np.testing.assert_allclose(sim.rho, rho, rtol=1e-13)
+    assert np.abs(rho / rho0 - 1.0).max() > 1e-9  # (the step did change the densities)
+    t = np.zeros(n)
+    continuity_memory_serial(n, m, dim, h, t, sim._irs, sim.order, sim._near, sim._near_n, sim._nbr_w, sim.brho)
+    np.testing.assert_allclose(sim.cont_t, t, rtol=1e-13)
+    assert np.all(t > 0.0)
+
+
 def test_vanishing_ghosts_book_their_old_share():
     """The gate removed within the step: the grains beside it lose their ghosts'
     W_c(r_old) share, as the reference computes with the walls before and after (to

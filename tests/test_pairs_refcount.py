@@ -39,17 +39,18 @@ def inputs():
     h = 1.0
     consts = (h * h, 1.0 / h, 1.0 / h**2, 1.0, 1.0, h, h * h)
     out = [np.zeros(3) for _ in range(5)]  # rho, p, rs, irs, ps
+    cont = (False, 1.0, np.zeros(3), np.ones(3), np.ones(2))  # advance, scale, cont_t, inv_old, brho (no continuity)
     return (3, np.arange(3), xs, bx, nbr, nbr_n, near, near_n, empty, empty, True, 1.0, consts, 1.0, 1.0, 1.0, 1.0,
-            1.0, *out)  # fmt: skip
+            1.0, *cont, *out)  # fmt: skip
 
 
 def driver(twin):
     """A fresh (uncached: numba shows no IR of cached code) compilation that calls
     ``twin`` as the serial stepper does: the structure a closure constant (literal)."""
-    def run(n, order, xs, bx, nbr, nbr_n, near, near_n, nbr_f, nbr_w, summed, s_w0, C, m, inv_hd, rho0, c2, gamma, rho,
-            p, rs, irs, ps):  # fmt: skip
+    def run(n, order, xs, bx, nbr, nbr_n, near, near_n, nbr_f, nbr_w, summed, s_w0, C, m, inv_hd, rho0, c2, gamma,
+            advance, scale, cont_t, inv_old, brho, rho, p, rs, irs, ps):  # fmt: skip
         twin(S, n, order, xs, bx, nbr, nbr_n, near, near_n, nbr_f, nbr_w, summed, s_w0, C, m, inv_hd, rho0, c2, gamma,
-             rho, p, rs, irs, ps)  # fmt: skip
+             advance, scale, cont_t, inv_old, brho, rho, p, rs, irs, ps)  # fmt: skip
 
     return njit(**SERIAL_FLAGS)(run)
 

@@ -49,15 +49,18 @@ pair_terms = pair_end_terms = pair_begin_terms
 
 
 def grain_forces(i, S, x, v, rho, p, ids, xs, vs, rs, irs, ps, bx, bv, brho, bp, bsrc, bwall, walls, order, dom_lo,
-                 dom_hi, nbr, nbr_n, nbr_f, pair_c, C):  # fmt: skip
+                 dom_hi, nbr, nbr_n, nbr_f, nbr_w, pair_c, C):  # fmt: skip
     """Grain i's pair sums [m/s^2]: (pressure from grains, from boundary particles, a_i
     = their sum plus every pair term's), three components each, then the tuple of the
     pair terms' own sums (three per term that is on, in registry order: the stepper
-    stores them in their booked shares). S: the stepper's structural constants, C: its
+    stores them in their booked shares), then, with density by continuity (S's CONT),
+    T_i / scale = sum_j sigma f_c(q_ij) / rho_j over the pairs (``nbr_w``, from the
+    density pass; continuity.py: the next step's old sum, the pass
+    continuity.continuity_memory's sum added pair after pair in this loop), else 0. S: the stepper's structural constants, C: its
     numeric ones, ``pair_c`` the pair terms' (tuples: a call with over 30 arguments
     compiles to a star-args call, which numba cannot inline). A template:
     engine/hooks.pair_forces compiles it for a scene (module docstring)."""
-    DIM, VERT, KERNEL, DERIV, BOUNDARY, VEL, VDX, _FRICTION, PAIR_F = S
+    DIM, VERT, KERNEL, DERIV, BOUNDARY, VEL, VDX, _FRICTION, PAIR_F, CONT = S
     m, eps_h2, _mu_hc, inv_h, inv_hd1, d_over_h, tiny2 = C
     ai0 = 0.0
     ai1 = 0.0
@@ -75,6 +78,7 @@ def grain_forces(i, S, x, v, rho, p, ids, xs, vs, rs, irs, ps, bx, bv, brho, bp,
     rhoi = rho[i]
     pi_ = p[i]
     inv_rhoi = 1.0 / rhoi
+    wt = 0.0  # continuity: T_i / scale
     for k in range(nbr_n[i]):
         s = nbr[i, k]
         grain = True
@@ -138,6 +142,8 @@ def grain_forces(i, S, x, v, rho, p, ids, xs, vs, rs, irs, ps, bx, bv, brho, bp,
                 e2 *= inv_r
             dwdr = kernel_df(KERNEL, DERIV, DIM, r * inv_h, d_over_h) * inv_hd1
             g_ = -m * dwdr
+        if CONT:  # (continuity._wc_term's operations, one sum: round-off against its four)
+            wt += nbr_w[i, k] * inv_rhoj if grain else nbr_w[i, k] / rhoj
         f = (pi_ + pj) * inv_rhoi * inv_rhoj  # (P_i + P_j) / (rho_i rho_j)
         gf = g_ * f
         if grain:
@@ -150,4 +156,4 @@ def grain_forces(i, S, x, v, rho, p, ids, xs, vs, rs, irs, ps, bx, bv, brho, bp,
             bi2 += gf * e2
         pair_terms()  # hook "pair": each term's share of the pair, added to its sums
     t0, t1, t2, pq = pair_end_terms(a0=ai0 + bi0, a1=ai1 + bi1, a2=ai2 + bi2)  # a_i, and the terms' sums
-    return ai0, ai1, ai2, bi0, bi1, bi2, t0, t1, t2, pq
+    return ai0, ai1, ai2, bi0, bi1, bi2, t0, t1, t2, pq, wt

@@ -125,7 +125,7 @@ def compact_arrays(near, nbr_f, nbr_w, rows, listed, cap, pair_f, cont):
 
 
 def pair_sums(S, n, order, xs, bx, nbr, nbr_n, near, near_n, nbr_f, nbr_w, summed, s_w0, C, m, inv_hd, rho0, c2, gamma,
-              rho, p, rs, irs, ps):  # fmt: skip
+              advance, scale, cont_t, inv_old, brho, rho, p, rs, irs, ps):  # fmt: skip
     """The density pass: per grain (cell position si, grain i = order[si], at xs[si]),
     over row i of the neighbour list at the current positions, the density sum (10)
     rho_i = m/h^D (s_w0 + sum_j sigma_D f(q_ij)) (s_w0 = sigma_D f(0), the self term) and
@@ -144,7 +144,13 @@ def pair_sums(S, n, order, xs, bx, nbr, nbr_n, near, near_n, nbr_f, nbr_w, summe
     - PAIR_F (wide kernels): nbr_f[i, c] = (dW/dr)/r = sigma_D f'(q)/q / h^(D+2)
       [1/m^(D+2)] of the compact entry c, for the force pass;
     - CONT (density by continuity): nbr_w[i, c] = sigma_D f_c(q) (continuity.kernel_wc,
-      W_c = that / h^D) of the compact entry c, for both continuity passes.
+      W_c = that / h^D) of the compact entry c; with ``advance`` the same walk sums
+      S^new = sum_j sigma f_c(q_ij) / rho_j^n, pair after pair (``inv_old``: 1 / rho^n
+      in cell order, boundary particles divided by ``brho``: continuity.continuity_start;
+      the entries beyond the support add exact zeros), and sets rho_i^{n+1} = rho_i^n
+      (1 + scale S^new - T_i^n) (``cont_t``, scale = m / h^D) and P_i (docs/model.md 5,
+      engine/continuity.py; continuity.continuity_density's values to round-off, one
+      pass fewer); the force pass sums the next step's T over nbr_w the same way.
 
     Every entry is written and the count grows only for those inside (branch-free:
     ``near`` is as wide as the list's longest row, :func:`compact_arrays`, so it has
@@ -169,6 +175,7 @@ def pair_sums(S, n, order, xs, bx, nbr, nbr_n, near, near_n, nbr_f, nbr_w, summe
         xi1 = xs[si, 1] if DIM > 1 else 0.0
         xi2 = xs[si, 2] if DIM > 2 else 0.0
         s_w = s_w0
+        s_c = 0.0  # S^new (continuity with advance)
         c = 0
         for k in range(nbr_n[i]):
             s = nbr[i, k]
@@ -187,12 +194,21 @@ def pair_sums(S, n, order, xs, bx, nbr, nbr_n, near, near_n, nbr_f, nbr_w, summe
                 w = kernel_f_q2(KERNEL, DIM, r2 * inv_h2)
                 s_w += w if r2 <= H2 else 0.0
             if CONT:  # (the force pass's q: one root and no division per pair)
-                nbr_w[i, c] = kernel_wc(KERNEL, DERIV, DIM, q, d_over_h)
+                wc = kernel_wc(KERNEL, DERIV, DIM, q, d_over_h)
+                nbr_w[i, c] = wc
+                if advance:  # (continuity._wc_term's operations)
+                    s_c += wc * inv_old[s] if s >= 0 else wc / brho[-1 - s]
             c += r2 <= HC2
         near_n[i] = c
         if summed:
             rho[i] = m * s_w * inv_hd
             p[i] = pressure(rho[i], rho0, c2, gamma)
+        if CONT and advance:
+            r = rho[i] * (1.0 + scale * s_c - cont_t[i])
+            if not (r > 0.0):
+                r = math.nan  # (the stepper's divergence check stops the run)
+            rho[i] = r
+            p[i] = pressure(r, rho0, c2, gamma)
         rs[si] = rho[i]
         irs[si] = 1.0 / rho[i]
         ps[si] = p[i]

@@ -43,7 +43,7 @@ import numpy as np
 from .jit import njit, prange
 
 from .contact import contact_structure
-from .continuity import CONTINUITY, continuity_density, continuity_density_serial, continuity_memory, continuity_memory_serial  # noqa: E501
+from .continuity import CONTINUITY, continuity_start, continuity_start_serial
 from .effects.friction import FRICTION_STIFF_GUARD  # noqa: F401 (stepper.FRICTION_STIFF_GUARD: testing.reference)
 from .effects.mirror_walls import BOTTOM, N_WALL_COLS, W_ACTIVE, W_AXIS, W_POS, W_VEL, W_YLOW  # noqa: F401
 from .effects.mirror_walls import append_ghosts, update_ghosts, wall_bits, walls_moved
@@ -81,10 +81,11 @@ def pass_structure(spec: StepperSpec):
     # kernel evaluation; the compact kernels (R = 1: 6-8 neighbours) let the force pass
     # take its own root (fewer passes over memory). Friction needs the unit direction
     # and keeps the plain force pass. Density by continuity keeps each pair's W_c
-    # (nbr_w) for its two passes.
+    # (nbr_w) for its density pass and for the force pass, which sums the next step's
+    # old sum T (continuity.py).
     pair_f = stores_pair_gradients(spec)
     return ((dim, boundary, row, o_mid), (spec.kernel, spec.derivative, dim, pair_f, cont),
-            (dim, dim - 1, spec.kernel, spec.derivative, boundary, vel, vdx, spec.friction, pair_f),
+            (dim, dim - 1, spec.kernel, spec.derivative, boundary, vel, vdx, spec.friction, pair_f, cont),
             kernel_f_q2.py_func(spec.kernel, dim, 0.0))  # fmt: skip
 
 
@@ -166,6 +167,7 @@ def make_stepper(spec: StepperSpec, parallel: bool = True):
         d = params[P_D]
         d_over_h = d / h
         inv_hd = 1.0 / h**DIM
+        cscale = m / h ** x.shape[1]  # continuity's m / h^D (a run-time power, as continuity.py's)
         inv_hd1 = 1.0 / h ** (DIM + 1)
         rho_max = params[P_RHO_MAX]
         tiny2 = (1e-12 * h) ** 2
@@ -305,20 +307,19 @@ def make_stepper(spec: StepperSpec, parallel: bool = True):
                 frozen = params[P_FROZEN_DENSITY] != 0.0
                 # with continuity the summation gives the density at step 0 only
                 summed = not frozen and (not CONT or (step == 0 and not initialised))
+                # continuity: the same pass advances the density by the exact pair
+                # increments (continuity.py; 1 / rho^n in cell order into tmp_sca first)
+                advance = CONT and not frozen and not summed
+                if advance:
+                    continuity_start(n, rho, tmp_sca, order, brho, bsrc, n_fixed, n_b)
                 pair_sums(PSTRUCT, n, order, xs, bx, nbr, nbr_n, near, near_n, nbr_f, nbr_w, summed, W0, pconsts, m,
-                          inv_hd, rho0, c2, gamma, rho, p, rs, irs, ps)  # fmt: skip
-                if CONT and not frozen and not summed:
-                    continuity_density(n, m, DIM, rho0, c2, gamma, h, rho, p, cont_t, rs, irs, ps, tmp_sca, order, near,
-                                       near_n, nbr_w, brho, bsrc, n_fixed, n_b)  # fmt: skip
+                          inv_hd, rho0, c2, gamma, advance, cscale, cont_t, tmp_sca, brho, rho, p, rs, irs, ps)  # fmt: skip
                 # ---- hook "after_density" (the bottom row's pressure and density) ----
                 after_density_terms(t=t, fac=1.0)
                 # ---- ghosts carry their grain's density and pressure ---------------
                 for k in range(n_fixed, n_b):
                     brho[k] = rho[bsrc[k]]
                     bp[k] = p[bsrc[k]]
-            if CONT:
-                # the old sum T of the next step's exact pair increments
-                continuity_memory(n, m, DIM, h, cont_t, irs, order, near, near_n, nbr_w, brho)  # (1 / rho: continuity.py)
 
             # ---- accelerations (11) over the step's pairs within H, with divergence checks
             # grain-grain and grain-boundary pairs share one loop body; they differ in
@@ -328,10 +329,12 @@ def make_stepper(spec: StepperSpec, parallel: bool = True):
             n_bad = 0
             for i in prange(n):
                 if PRESSURE:
-                    ai0, ai1, ai2, bi0, bi1, bi2, t0, t1, t2, pq = grain_forces(
+                    ai0, ai1, ai2, bi0, bi1, bi2, t0, t1, t2, pq, wt = grain_forces(
                         i, STRUCT, x, v, rho, p, ids, xs, vs, rs, irs, ps, bx, bv, brho, bp, bsrc, bwall, walls, order,
-                        dom_lo, dom_hi, near, near_n, nbr_f, pair_c, consts,
+                        dom_lo, dom_hi, near, near_n, nbr_f, nbr_w, pair_c, consts,
                     )  # fmt: skip
+                    if CONT:  # the old sum T of the next step's exact pair increments (continuity.py)
+                        cont_t[i] = cscale * wt
                 else:
                     ai0 = ai1 = ai2 = bi0 = bi1 = bi2 = t0 = t1 = t2 = 0.0
                     pq = pair_zero_terms()  # (the same tuple of zeros)
@@ -395,8 +398,8 @@ def make_stepper(spec: StepperSpec, parallel: bool = True):
     # parallel pass inside it would fork/join and take the GIL at every step. (Through
     # its globals, not its closure: numba's cache key hashes closure contents, and a
     # dispatcher's hash differs from one process to the next.)
-    twins = {"continuity_density": continuity_density_serial, "continuity_memory": continuity_memory_serial,
-             "permute_rows": permute_rows_serial, "pair_sums": pair_sums_serial}  # fmt: skip
+    twins = {"continuity_start": continuity_start_serial, "permute_rows": permute_rows_serial,
+             "pair_sums": pair_sums_serial}  # fmt: skip
     serial = renamed_serial(compose(advance, spec, serial=True, source=_SOURCE), twins)
     # (numba's default error model here, unlike the continuity twins: with
     # error_model="numpy" this loop ran 15-25 % slower on one thread, A/B measured)
