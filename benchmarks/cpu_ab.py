@@ -14,7 +14,8 @@ round: a fresh process per side (ref, new, new, ref, ...; each side its own
 NUMBA_CACHE_DIR, compiled in its first round), numba on one thread, the best of 5
 calls of ``steps`` steps. ``--scenes pysph``: instead benchmarks/vs_pysph.py's tank
 (5,022 grains, Wendland C2 h = 1.3 dx, mirror walls and floor; ``continuity``, PySPH's
-density, and ``summation``), from its 20th step, as vs_pysph.py times it. Prints and writes JSON with run_metadata (load at start and
+density, and ``summation``), from its 20th step, as vs_pysph.py times it. Prints and
+writes JSON with run_metadata (load at start and
 end): each side's best CPU ns per particle-step over the rounds and new / ref.
 
 ``--cold``: instead, the CPU time (user + system, ``RUSAGE_CHILDREN``) of a process
@@ -94,8 +95,8 @@ def run_cold(tree: str) -> dict:
 def run_side(tree: str, steps: int, cache: str, scenes: str = "engine") -> dict:
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "NUMBA_CACHE_DIR")}
     env.update(PYTHONPATH=tree, NUMBA_CACHE_DIR=cache)
-    out = subprocess.run([sys.executable, "-c", CHILD, str(steps), scenes], cwd=tree, env=env, capture_output=True, text=True,
-                         check=True)  # fmt: skip
+    out = subprocess.run([sys.executable, "-c", CHILD, str(steps), scenes], cwd=tree, env=env, capture_output=True,
+                         text=True, check=True)  # fmt: skip
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 

@@ -55,7 +55,8 @@ def scene_cut(source: str, n: int):
     return load_scene(source, {"geometry.layers": max(2, int(round(n / per_layer)))})
 
 
-def crossover(n_target: int, threads: int, rounds: int, steps: int | None = None, scene_source: str | None = None) -> dict:
+def crossover(n_target: int, threads: int, rounds: int, steps: int | None = None,
+              scene_source: str | None = None) -> dict:
     import numba
     import numpy as np
 

@@ -111,7 +111,8 @@ def engine_run(prm, threads, density, skin=None):
     o = np.argsort(sim.ids)
     acc = pressure_accuracy(sim.x[o, 1], sim.p[o], math.sqrt(3) / 2 * s, ny * dx)
     return {"code": f"sph-service ({density})", "threads": threads, "skin_d": sim.neighbour_skin / s,
-            "list_rebuilds_per_step": (sim.list_rebuilds - b0) / max(sim.step - s0, 1), "n_fluid": sim.n, "steps_timed": steps,
+            "list_rebuilds_per_step": (sim.list_rebuilds - b0) / max(sim.step - s0, 1), "n_fluid": sim.n,
+            "steps_timed": steps,
             "wall_s": wall, "particle_steps_per_s": sim.n * steps / wall, "dt": sim.time / sim.step,
             "accuracy_rms_over_rho0gH": acc[0], "accuracy_rel_rms_lower_half": acc[1]}  # fmt: skip
 

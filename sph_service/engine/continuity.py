@@ -42,7 +42,8 @@ pair: S^new in the density pass as it walks the list (pairs.pair_sums with
 two passes over the pairs are saved (vs_pysph's tank, 1 thread, CPU time, one process:
 density pass + :func:`continuity_density` 142 -> 134 ns per grain, force pass +
 :func:`continuity_memory` 127 -> 118; load 3.7). Those two passes (four partial sums:
-round-off against the stepper's) are what the tests compare the stepper with. Both read each pair's W_c from the density pass
+round-off against the stepper's) are what the tests compare the stepper with. Both
+read each pair's W_c from the density pass
 (pairs.pair_sums, ``nbr_w``): one square root and one W_c per pair and step, as the
 force pass reuses the wide kernels' (dW/dr)/r.
 Neither misses a pair, whatever the grains moved. T is part of the state

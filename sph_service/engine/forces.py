@@ -56,7 +56,8 @@ def grain_forces(i, S, x, v, rho, p, ids, xs, vs, rs, irs, ps, bx, bv, brho, bp,
     stores them in their booked shares), then, with density by continuity (S's CONT),
     T_i / scale = sum_j sigma f_c(q_ij) / rho_j over the pairs (``nbr_w``, from the
     density pass; continuity.py: the next step's old sum, the pass
-    continuity.continuity_memory's sum added pair after pair in this loop), else 0. S: the stepper's structural constants, C: its
+    continuity.continuity_memory's sum added pair after pair in this loop), else 0.
+    S: the stepper's structural constants, C: its
     numeric ones, ``pair_c`` the pair terms' (tuples: a call with over 30 arguments
     compiles to a star-args call, which numba cannot inline). A template:
     engine/hooks.pair_forces compiles it for a scene (module docstring)."""

@@ -313,7 +313,8 @@ def make_stepper(spec: StepperSpec, parallel: bool = True):
                 if advance:
                     continuity_start(n, rho, tmp_sca, order, brho, bsrc, n_fixed, n_b)
                 pair_sums(PSTRUCT, n, order, xs, bx, nbr, nbr_n, near, near_n, nbr_f, nbr_w, summed, W0, pconsts, m,
-                          inv_hd, rho0, c2, gamma, advance, cscale, cont_t, tmp_sca, brho, rho, p, rs, irs, ps)  # fmt: skip
+                          inv_hd, rho0, c2, gamma, advance, cscale, cont_t, tmp_sca, brho, rho, p, rs, irs,
+                          ps)  # fmt: skip
                 # ---- hook "after_density" (the bottom row's pressure and density) ----
                 after_density_terms(t=t, fac=1.0)
                 # ---- ghosts carry their grain's density and pressure ---------------
