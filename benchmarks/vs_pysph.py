@@ -3,7 +3,7 @@
     python benchmarks/vs_pysph.py --install          # once: PySPH into .venv-pysph (minutes)
     python benchmarks/vs_pysph.py [--venv PATH] [--tf 1.0] [--threads 1,2] [--out FILE]
     python benchmarks/vs_pysph.py --engine-only --tf 0.2 --threads 1   # this engine's two runs only
-    python benchmarks/vs_pysph.py --engine-only --skins 0.1,0.2,0.3 --threads 1   # the list's skin scanned
+    python benchmarks/vs_pysph.py --engine-only --skins 0.1,0.2,0.3 --threads 1 --clock cpu   # the list's skin
 
 Not part of CI. The problem, the same for both codes:
 
@@ -91,8 +91,10 @@ def engine_simulation(prm, density):
     return build_simulation(scene)
 
 
-def engine_run(prm, threads, density, skin=None):
-    """One timed run of this engine (skin: the neighbour list's skin in d; None: the engine's default)."""
+def engine_run(prm, threads, density, skin=None, clock="wall"):
+    """One timed run of this engine (skin: the neighbour list's skin in d; None: the
+    engine's default; clock "cpu": the process's CPU time, for 1 thread on a loaded
+    machine, reported as ``cpu_s`` and the rate from it)."""
     import numba
     import numpy as np
 
@@ -104,16 +106,17 @@ def engine_run(prm, threads, density, skin=None):
         sim.set_neighbour_skin(skin * s)  # (the tank's grain diameter d is the spacing s)
     sim.initialise()
     sim.advance_to(1e3, max_steps=20)  # compile or load, and the first steps (as PySPH's skip)
-    t0, s0, b0 = time.perf_counter(), sim.step, sim.list_rebuilds
+    tick = time.process_time if clock == "cpu" else time.perf_counter
+    t0, s0, b0 = tick(), sim.step, sim.list_rebuilds
     sim.advance_to(prm["tf"])
-    wall = time.perf_counter() - t0
+    wall = tick() - t0
     steps = sim.step - s0
     o = np.argsort(sim.ids)
     acc = pressure_accuracy(sim.x[o, 1], sim.p[o], math.sqrt(3) / 2 * s, ny * dx)
     return {"code": f"sph-service ({density})", "threads": threads, "skin_d": sim.neighbour_skin / s,
             "list_rebuilds_per_step": (sim.list_rebuilds - b0) / max(sim.step - s0, 1), "n_fluid": sim.n,
             "steps_timed": steps,
-            "wall_s": wall, "particle_steps_per_s": sim.n * steps / wall, "dt": sim.time / sim.step,
+            "cpu_s" if clock == "cpu" else "wall_s": wall, "particle_steps_per_s": sim.n * steps / wall, "dt": sim.time / sim.step,
             "accuracy_rms_over_rho0gH": acc[0], "accuracy_rel_rms_lower_half": acc[1]}  # fmt: skip
 
 
@@ -154,9 +157,12 @@ def main(argv=None) -> int:
                     help="this engine's runs only (summation, continuity), no PySPH: for A/B of the engine")
     ap.add_argument("--skins", help="with --engine-only: this engine's runs at each of these neighbour-list skins, in d "
                     "(comma-separated; default: the engine's skin)")
+    ap.add_argument("--clock", choices=("wall", "cpu"), default="wall",
+                    help="with --engine-only: time this engine's runs by wall time (default) or CPU time")
     args = ap.parse_args(argv)
-    if args.skins and not args.engine_only:
-        ap.error("--skins: only with --engine-only (the comparison with PySPH runs at the engine's default)")
+    if (args.skins or args.clock == "cpu") and not args.engine_only:
+        ap.error("--skins, --clock cpu: only with --engine-only (the comparison with PySPH runs at the engine's "
+                 "default skin, by wall time)")
     if args.install:
         install(args.venv)
         return 0
@@ -172,7 +178,7 @@ def main(argv=None) -> int:
             runs.append(pysph_run(prm, th, python))
         for skin in [float(k) for k in args.skins.split(",")] if args.skins else [None]:
             for density in ("summation", "continuity"):
-                runs.append(engine_run(prm, th, density, skin))
+                runs.append(engine_run(prm, th, density, skin, args.clock))
         print(json.dumps(runs[-3:], indent=1), file=sys.stderr)
     ratios = {}
     for r in runs:
