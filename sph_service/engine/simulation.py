@@ -40,14 +40,12 @@ LIST_STATE = ("_nbr", "_nbr_n", "_x_ref", "_wall_ref", "_lstate", "bsrc", "bwall
 #: collapsing column, idle machine (benchmarks/results/skin_scan.json, README)
 DEFAULT_SKIN = 0.2
 
-#: below this many grains the time loop is the serial twin of the stepper (make_stepper):
-#: each parallel loop costs a fork/join that outweighs the work of a few thousand grains
-#: (and stalls on a busy machine), and the serial loop never waits for the GIL
+#: below this many grains the time loop is the serial twin of the stepper (make_stepper): each parallel
+#: loop costs a fork/join that outweighs the work of a few thousand grains (and stalls on a busy machine)
 SERIAL_BELOW = 4000
 
-#: initial contact-table slots per grain (effects/contact_history.py): a grain of equal
-#: discs touches at most 6 others, of equal spheres 12, plus walls and bottom particles;
-#: a fuller row is reported and the table grows (Simulation._grow_contacts)
+#: initial contact-table slots per grain (effects/contact_history.py): a grain of equal discs touches at
+#: most 6 others, of equal spheres 12, plus walls and bottom particles; a fuller row grows the table
 CONTACT_SLOTS = {1: 4, 2: 10, 3: 20}
 
 
@@ -182,10 +180,8 @@ class Simulation:
         H = float(self.params[st.P_SUPPORT])
         reach = st.cell_reach(spec)
         R = H + skin
-        hi = self.dom_hi.copy()
-        if self.meta.grid_top > 0.0:  # grains above share the top row (geometry.grid_top)
-            hi[-1] = min(hi[-1], self.meta.grid_top)
-        self.grid = Grid(self.dom_lo - R, hi + R, R / reach, reach)
+        top = min(self.dom_hi[-1], self.meta.grid_top or np.inf)  # grains above share its top row
+        self.grid = Grid(self.dom_lo - R, np.append(self.dom_hi[:-1], top) + R, R / reach, reach)
         self.cell_start = np.zeros(self.grid.n_cells + 1, dtype=np.int64)
         self.bcell_start = np.zeros(self.grid.n_cells + 1, dtype=np.int64)
         n_list = n if spec.pressure else 0

@@ -32,7 +32,7 @@ testing.reference.pair_form_excess_reference.
 from __future__ import annotations
 
 
-from ..continuity import CONTINUITY, continuity_density, continuity_memory
+from ..continuity import CONTINUITY, continuity_start
 from ..eos import density_from_pressure, pressure
 from ..jit import prange
 from ..kernels import DERIV_ANALYTIC, pair_gradient
@@ -130,8 +130,7 @@ EFFECT = Effect(
         "pair_kernels": pair_sums,
         "eos": pressure,
         "eos_inverse": density_from_pressure,
-        "continuity_density": continuity_density,
-        "continuity_memory": continuity_memory,
+        "continuity_start": continuity_start,  # its sums run inside pair_kernels and the force pass
         "after_forces": Call(pair_form_excess, "STRUCT, consts, n, x, rho, p, xs, rs, irs, ps, near, near_n, nbr_f, "
                              "books[B[0]]"),
     },
