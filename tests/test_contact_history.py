@@ -121,3 +121,26 @@ def test_keys_and_energy():
     spring[1, s] = (-1e-3, 0, 0)
     # one pair stored twice: k_t |xi|^2 / 2 once
     assert t.spring_energy(2e4, 0.0) == pytest.approx(0.5 * 2e4 * 1e-6)  # round-off: measured 0
+
+
+def test_boundary_key_ranges_are_disjoint_and_the_mirror_key_names_the_ghosts_grain():
+    """Own-ghost, bottom and other-grain-ghost keys lie in disjoint negative ranges
+    (no grain id, wall and bottom index combination maps two contacts to one key), the
+    compiled mirror_key gives a grain's own ghost its wall's key and another grain's
+    ghost the (wall, id) key, and bad indices are refused naming the field."""
+    walls = range(h.MAX_WALLS)
+    own = {h.wall_key(w) for w in walls}
+    bottom = {h.bottom_key(b) for b in (0, 1, 7, 10**6)} | {h.bottom_key(-h.GHOST_KEY0 - 2 - h.MAX_WALLS)}
+    ghost = {h.ghost_key(w, g) for w in walls for g in (0, 1, 5, 10**9)}
+    assert len(own) == h.MAX_WALLS and len(ghost) == 4 * h.MAX_WALLS
+    assert max(own | bottom | ghost) < 0 and not (own & bottom) and not (own & ghost) and not (bottom & ghost)
+    assert all(h.is_bottom_key(k) for k in bottom) and not any(h.is_bottom_key(k) for k in own | ghost)
+    assert not h.is_bottom_key(np.array([3, 0])).any()
+    ids = np.array([40, 12, 7], np.int64)
+    assert h.mirror_key(2, 1, 1, ids) == h.wall_key(2)  # grain 1's own ghost in wall 2
+    assert h.mirror_key(2, 0, 1, ids) == h.ghost_key(2, 40)  # grain 0's ghost, seen by grain 1
+    assert h.mirror_key(2, 2, 1, ids) != h.mirror_key(2, 0, 1, ids)
+    with pytest.raises(ValueError, match="grain id"):
+        h.ghost_key(0, -1)
+    with pytest.raises(ValueError, match="bottom particle index"):
+        h.bottom_key(-h.GHOST_KEY0)

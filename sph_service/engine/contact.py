@@ -27,7 +27,7 @@ import math
 import numpy as np
 from .jit import njit, prange
 
-from .effects.contact_history import MAX_WALLS, prune, touch
+from .effects.contact_history import MAX_WALLS, is_bottom_key, mirror_key, prune, touch
 from .effects.contact_laws import contact_torque, contact_velocity, normal_dashpot, rolling_resistance
 from .effects.contact_laws import tangential_spring
 from .effects.friction import boundary_rigid_velocity
@@ -160,7 +160,7 @@ def contact_grain(i, CS, x, v, rho, p, ids, xs, vs, rs, irs, ps, bx, bv, bp, brh
                 key = -1 - MAX_WALLS - b
                 m_eff = m  # a fixed particle
             else:
-                key = -1 - bwall[b]
+                key = mirror_key(bwall[b], bsrc[b], i, ids)  # its own ghost's or another grain's
                 m_eff = 0.5 * m  # a mirror ghost: r = 2 y closes at twice the grain's speed
             weight = 1.0
             mu_p = mu_tw
@@ -333,7 +333,7 @@ def contact_spring_energy(sim) -> float:
     if sim.spec.tangential_spring:
         e += 0.5 * k_t * float((w * (sim.c_spring.astype(np.float64) ** 2).sum(-1)).sum())
     if sim.spec.rolling_resistance:
-        disc = grain | (sim.c_keys <= -1 - MAX_WALLS)  # grains and bottom particles: R_r = d/4
+        disc = grain | is_bottom_key(sim.c_keys)  # grains and bottom particles: R_r = d/4
         kr = np.where(disc, kr_gg, kr_gw)
         m2 = (sim.c_roll.astype(np.float64) ** 2).sum(-1)
         e += float((w * np.divide(m2, 2.0 * kr, out=np.zeros_like(m2), where=kr > 0)).sum())

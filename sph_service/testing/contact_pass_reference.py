@@ -133,8 +133,10 @@ def engine_contact_reference(sim, table, dt):
             if sim.bsrc[b] == BOTTOM:
                 key, m_eff = -1 - h.MAX_WALLS - b, m
             else:
-                w = int(sim.bwall[b])
-                key, m_eff = -1 - w, m / 2
+                w, src = int(sim.bwall[b]), int(sim.bsrc[b])
+                # its own ghost keyed by the wall, another grain's by (wall, that grain's id)
+                key = h.wall_key(w) if src == i else h.ghost_key(w, int(sim.ids[src]))
+                m_eff = m / 2
                 ub[int(sim.walls[w, st.W_AXIS])] = sim.walls[w, st.W_VEL]
             bv3 = np.zeros(3)
             bv3[:dim] = sim.bv[b]  # the dashpot's normal rate: the ghost's own (mirrored) velocity
@@ -164,7 +166,7 @@ def engine_contact_reference(sim, table, dt):
                 xi2 = xi
             if spec.rolling_resistance:
                 k_r, c_r, r_r = (kr_gg, cr_gg, rr_gg) if grain else (kr_gw, cr_gw, rr_gw)
-                if key <= -1 - h.MAX_WALLS:  # a bottom particle: a fixed disc, R_r = d/4
+                if h.is_bottom_key(key):  # a bottom particle: a fixed disc, R_r = d/4
                     k_r, c_r, r_r = kr_gg, 0.5 * cr_gw, rr_gg
                 mt, mr2, _ = law.rolling_resistance(mr, nv, w3[i], wj, f_n, k_r, mu_r, r_r, c_r, 0.0, dt)
                 works[1] += wt * (float(mt @ (w3[i] - wj)) * dt + (mr2 @ mr2 - mr @ mr) / (2 * k_r))

@@ -4,7 +4,7 @@ Layout (struct of arrays; row i belongs to the grain stored at array index i, an
 moves with it when the grains are permuted into cell order):
 
     keys[N, K]      int64    partner key: its grain id (>= 0), or a boundary key
-                             (:func:`wall_key`, :func:`bottom_key`, < 0)
+                             (:func:`wall_key`, :func:`ghost_key`, :func:`bottom_key`, < 0)
     count[N]        int64    slots in use in row i (slots 0 .. count-1, unordered)
     spring[N, K, 3] float64  tangential spring xi [m] (2D: third component 0)
     roll[N, K, 3]   float64  rolling spring torque M [N m] (2D: only the z component)
@@ -29,22 +29,53 @@ from dataclasses import dataclass
 import numpy as np
 from ..jit import njit, prange
 
-#: boundary keys: mirror wall w (row of walls[]) -> -1 - w; bottom particle b -> -1 - MAX_WALLS - b
+#: boundary keys (all < 0, disjoint ranges; docs/contact.md sec. 8): a grain's own
+#: mirror ghost (or wall site) in wall w (row of walls[]) -> -1 - w, in [-MAX_WALLS, -1];
+#: bottom particle b -> -1 - MAX_WALLS - b, in (GHOST_KEY0, -1 - MAX_WALLS]; the mirror
+#: ghost of *another* grain, of id g, in wall w -> GHOST_KEY0 - (g MAX_WALLS + w), <= GHOST_KEY0.
+#: A grain that sees its own ghost and a neighbour's across one wall (s_i + s_j < H for
+#: their distances to it) so keeps one spring per ghost; every key is stable across
+#: list rebuilds and the reorder (walls' rows and grain ids do not change).
 MAX_WALLS = 64
+GHOST_KEY0 = -(1 << 40)
 
 
 def wall_key(w: int) -> int:
-    """Key of the contact with wall w's mirror ghost (w: row in the stepper's walls[])."""
+    """Key of the contact with the grain's own mirror ghost in wall w (w: row in the
+    stepper's walls[])."""
     if not 0 <= w < MAX_WALLS:
         raise ValueError(f"wall index {w} outside [0, {MAX_WALLS})")
     return -1 - w
 
 
+def ghost_key(w: int, g: int) -> int:
+    """Key of the contact with the mirror ghost of another grain, of id g, in wall w."""
+    if not 0 <= w < MAX_WALLS:
+        raise ValueError(f"wall index {w} outside [0, {MAX_WALLS})")
+    if not 0 <= g < (2**62) // MAX_WALLS:
+        raise ValueError(f"grain id {g} outside [0, 2^62 / {MAX_WALLS})")
+    return GHOST_KEY0 - (g * MAX_WALLS + w)
+
+
 def bottom_key(b: int) -> int:
     """Key of the contact with fixed bottom particle b (its index in the bottom row)."""
-    if b < 0:
-        raise ValueError(f"bottom particle index {b} must be >= 0")
+    if not 0 <= b < -GHOST_KEY0 - 1 - MAX_WALLS:
+        raise ValueError(f"bottom particle index {b} outside [0, 2^40 - 1 - {MAX_WALLS})")
     return -1 - MAX_WALLS - b
+
+
+def is_bottom_key(keys):
+    """Whether a key (int or array) is a bottom particle's (a fixed disc of diameter d)."""
+    return (keys <= -1 - MAX_WALLS) & (keys > GHOST_KEY0)
+
+
+@njit(cache=True, inline="always")
+def mirror_key(w, src, i, ids):
+    """Key in row i of the mirror ghost (or wall site) of grain src (array index) in
+    wall w: :func:`wall_key` for i's own, :func:`ghost_key` for another grain's."""
+    if src == i:
+        return -1 - w
+    return GHOST_KEY0 - (ids[src] * MAX_WALLS + w)
 
 
 @njit(cache=True, inline="always")
