@@ -206,21 +206,18 @@ def test_3d_rolling_sphere_stops_within_the_predicted_distance():
 @pytest.mark.parametrize("v_in", [0.1, 0.5])
 def test_3d_sphere_dropped_on_the_floor_rebounds_with_e(e, v_in):
     """The 2D test's set-up on a sphere (gravity off, no Pi_ij): e within 2 % (the 2D
-    test's and the issue's bound) at 0.1 and 0.5 m/s for e = 0.3-0.95, except e = 0.3 at
-    0.5 m/s. Measured (2026-12-18) -1.01, -0.47, -0.19, -0.02 % at 0.1 m/s; -2.25, -1.04,
-    -0.46, -0.05 % at 0.5 m/s (2D: -0.8 and -1.8 % at e = 0.3). The contact law's own
-    answer, drop_restitution(dim=3), is -0.71 % at e = 0.3, 0.5 m/s (2D: -0.48 %): the 3D
-    pair force departs further from delta^3 at depth (its larger m W / rho0); the rest,
-    -1.55 %, is the dashpot's half-step velocity lag (first order in dt / t_c,
-    tests/test_contact_engine.py). That case is held to 5 % (2.2x its -2.25 %) and to
-    the law's answer within 2 % (measured -1.55 %); docs/contact.md sec. 15."""
+    test's and the issue's bound) at 0.1 and 0.5 m/s for e = 0.3-0.95. Measured
+    (2026-12-18, the dashpot at the pair's end-of-step rate) -0.32, -0.21, -0.12, -0.02 %
+    at 0.1 m/s; -0.75, -0.55, -0.32, -0.05 % at 0.5 m/s (with the dashpot at the
+    half-step rate before: -1.01 ... -0.02 % and -2.25, -1.04, -0.46, -0.05 %). At e = 0.3,
+    0.5 m/s that is the contact law's own answer, drop_restitution(dim=3) -0.71 % (the 3D
+    pair force departs from delta^3 at depth, its larger m W / rho0): the stepper reads
+    it to -0.03 % (bound 0.1 %, 3x; before -1.55 %, the lag; docs/contact.md sec. 15)."""
     got = rebound(e, v_in, dim=3)
+    assert abs(got / e - 1.0) < 0.02, got
     if (e, v_in) == (0.3, 0.5):
         law = drop_restitution(e, v_in, dim=3, steps=1000)
-        assert abs(got / law - 1.0) < 0.02, (got, law)
-        assert abs(got / e - 1.0) < 0.05, got
-    else:
-        assert abs(got / e - 1.0) < 0.02, got
+        assert abs(got / law - 1.0) < 1e-3, (got, law)
 
 
 def test_shipped_3d_contact_scene_runs_to_its_end_with_a_closed_budget():

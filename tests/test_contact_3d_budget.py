@@ -4,11 +4,13 @@ layers), each law turned on by its parameter; their works booked by the contact 
 
 Measured 2026-12-18 (deterministic numbers), unaccounted against the booked work at
 C_u = 0.02: tangential -6.9e-3 (2D -1.0e-2), tangential + rolling -5.1e-3 (2D 7.7e-3;
-against the rolling work alone -5.1e-2, 2D 4.9e-2), dashpot 7.5e-3 (2D 1.5e-3). All
-three are the in-pass booking's error (the laws' works from the force-time velocities,
-not the kicks'): first order in dt, halved at C_u = 0.01 (3.7e-3, -3.8e-3; 2D likewise).
-The bounds: the 2D tests' 2e-2 (2.9x, 3.9x, 2.7x the 3D values) and 0.15 for the rolling
-share (3x); the dashpot's first order is tested as a ratio (measured 0.49).
+against the rolling work alone -5.1e-2, 2D 4.9e-2), dashpot -6.1e-3 (2D -3.0e-3; with
+the dashpot at the half-step rate, before: 7.5e-3, 2D 1.5e-3). All three are the in-pass
+booking's error (the laws' works from the force-time velocities, not the kicks'; the
+dashpot's from the pair's predicted end-of-step rate, which leaves out the other
+contacts' dashpots): first order in dt, halved at C_u = 0.01 (3.7e-3, -3.8e-3, -3.2e-3;
+2D likewise). The bounds: the 2D tests' 2e-2 (2.9x, 3.9x, 3.3x the 3D values) and 0.15
+for the rolling share (3x); the dashpot's first order is tested as a ratio (measured 0.52).
 """
 
 from __future__ import annotations
@@ -42,8 +44,8 @@ def test_3d_budget_closes_with_rolling_resistance():
 
 
 def test_3d_budget_closes_with_the_dashpot_to_first_order_in_dt():
-    """At C_u = 0.02 within 2e-2 of the dashpot's work (measured 7.5e-3); at C_u = 0.01
-    the error halves (ratio 0.5 +- 0.15, measured 0.49): the booking's first-order error,
+    """At C_u = 0.02 within 2e-2 of the dashpot's work (measured -6.1e-3); at C_u = 0.01
+    the error halves (ratio 0.5 +- 0.15, measured 0.52): the booking's first-order error,
     not a missing term (which would not shrink with dt)."""
     ratio = []
     for courant in (0.02, 0.01):

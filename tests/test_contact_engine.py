@@ -295,11 +295,13 @@ def rebound(e, v_in, floor="mirror", dim=2):
 
 
 @pytest.mark.parametrize("e", [0.3, 0.5, 0.7, 0.95])
-@pytest.mark.parametrize("v_in", [0.1, 0.5])
+@pytest.mark.parametrize("v_in", [0.1, 0.5, 2.0])
 def test_grain_dropped_on_the_floor_rebounds_with_e(e, v_in):
-    """e within 2 % for e = 0.3-0.95 at 0.1 and 0.5 m/s (the issue's bound; measured -0.8 % and -1.8 %
-    at e = 0.3, within 0.4 % for e >= 0.5). Faster impacts are resolved by fewer steps: at 1 and
-    2 m/s e = 0.3 comes out 0.2926 and 0.2892 (-2.5 %, -3.6 %; e = 0.95: 0.9496, 0.9493)."""
+    """e within 2 % (the issue's bound) for e = 0.3-0.95 at 0.1, 0.5 and 2 m/s (on the mirror
+    floor the pair closes at twice the speed: 2 m/s is the fastest impact here). Measured
+    (2026-12-18, the dashpot at the pair's end-of-step rate): at e = 0.3 -0.17, -0.41,
+    -0.96 %; e >= 0.5 within 0.76 %; 1 m/s: -0.73 ... -0.04 %. With the dashpot at the
+    half-step rate (before): -0.8, -1.8, -3.6 % at e = 0.3 (docs/contact.md sec. 12)."""
     got = rebound(e, v_in)
     assert abs(got / e - 1.0) < 0.02, got
 
@@ -339,8 +341,9 @@ def test_scene_refuses_friction_with_the_tangential_spring_and_a_missing_field()
 def test_bottom_row_rebound_without_gravity_gives_e():
     """Thrown at 0.79 m/s (the speed of benchmarks/restitution.py's 32 mm drop) onto a
     fixed bottom particle, gravity off: e within 2 % (the issue's bound) for e = 0.3-0.95.
-    Measured -1.4 %, -0.7 %, -0.3 %, -0.03 %: the contact law's own -0.5 % at e = 0.3
-    (drop_restitution) plus the half-step velocity lag of the dashpot (first order, below)."""
+    Measured -0.48 %, -0.36 %, -0.20 %, -0.03 %: at e = 0.3 the contact law's own -0.5 %
+    (drop_restitution); with the dashpot at the half-step rate (before 2026-12-18) -1.4 %,
+    -0.7 %, -0.3 %, -0.03 % (its lag, below)."""
     from sph_service.contact.bottom_rebound import bottom_rebound
 
     for e in (0.3, 0.5, 0.7, 0.95):
@@ -365,19 +368,27 @@ def test_bottom_row_drop_with_gravity_matches_the_contact_law():
         assert abs(got / law - 1.0) < 0.02, (e, got, law)
 
 
-def test_fast_impact_error_is_the_dashpot_step_lag_first_order_in_dt():
-    """At 2 m/s (e = 0.3, bottom particle, gravity off) the stepper reads -2.4 % against e:
-    the contact law's own -0.9 % (drop_restitution: the SPH force departs from delta^3 at
-    the deeper overlap) and the dashpot's use of the half-step velocity, an error of first
-    order in dt / t_c: halving C_u halves it (ratio 0.5 +- 0.15)."""
+def test_fast_impact_restitution_has_no_dashpot_step_lag():
+    """At 2 m/s (e = 0.3, bottom particle, gravity off) the stepper reads the contact law's
+    own answer (drop_restitution, -0.88 % against e: the SPH force departs from delta^3 at
+    the deeper overlap): -0.14 % against it at C_u = 0.2 and -0.05 % at 0.1 (-0.05 % at
+    0.05 and at 1 m/s: a floor of the read-out, not of dt), so -1.02 % against e. The
+    dashpot takes the pair's normal rate at the end of the step, implicit in its own force
+    (contact.py, docs/contact.md sec. 3); at the half-step rate (before 2026-12-18) it lagged
+    by dt/2: -1.62 % and -0.77 % against the law at C_u = 0.2 and 0.1 (first order in
+    dt / t_c), -2.5 % against e. Bounds: 0.5 % against the law at both C_u (3.5x the
+    C_u = 0.2 value; the lag gave 1.6 %), the error falling with C_u (measured ratio 0.34),
+    and the issue's 2 % against e at C_u = 0.2."""
     from sph_service.contact.bottom_rebound import bottom_rebound
     from sph_service.engine.effects.dashpot_calibration import drop_restitution
 
     e, v = 0.3, 2.0
     law = drop_restitution(e, v, 0.0, "bottom")
-    err = [bottom_rebound(e, v, courant=c) / law - 1.0 for c in (0.2, 0.1)]
-    assert err[0] < 0.0 and abs(err[0]) < 0.03, err
-    assert 0.35 < err[1] / err[0] < 0.65, err
+    got = [bottom_rebound(e, v, courant=c) for c in (0.2, 0.1)]
+    err = [g / law - 1.0 for g in got]
+    assert all(abs(x) < 5e-3 for x in err), err
+    assert abs(err[1]) < abs(err[0]), err
+    assert abs(got[0] / e - 1.0) < 0.02, got
 
 
 # ------------------------------------------- rolling resistance against the bottom row

@@ -88,7 +88,8 @@ def test_own_and_neighbour_ghost_of_one_wall_keep_separate_springs_and_match_the
     (O(N^2), a dict table keyed the same way) at the pass's state -- the half-kicked
     velocities and spins -- for the accelerations, angular accelerations and every
     stored spring and rolling torque, to round-off (rtol 1e-9, as
-    test_contact_engine.test_contact_pass_matches_reference)."""
+    test_contact_engine.test_contact_pass_matches_reference). The dashpot's end-of-step
+    rate reads the accelerations of the step's other forces (a_sph and the springs')."""
     sim = prepared()
     before = table_of(sim)
     v0, w0, a0, al0 = sim.v.copy(), sim.omega.copy(), sim.a.copy(), sim.alpha.copy()
@@ -99,7 +100,7 @@ def test_own_and_neighbour_ghost_of_one_wall_keep_separate_springs_and_match_the
     sim.v[:] = v0 + 0.5 * dt * a0  # the pass's velocities: after the first half kick
     sim.omega[:] = w0 + 0.5 * dt * al0
     rho, p, a_sph = forces_reference(sim)
-    a_c, alpha, after, _ = engine_contact_reference(sim, before, dt)
+    a_c, alpha, after, _ = engine_contact_reference(sim, before, dt, a_sph)
     sim.v[:], sim.omega[:] = v_end, w_end
     np.testing.assert_allclose(sim.rho, rho, rtol=1e-12)
     scale = np.abs(a_sph).max()

@@ -17,6 +17,8 @@ from sph_service.engine.effects.dashpot_calibration import (
 )
 
 RNG = np.random.default_rng(12)
+#: the implicit dashpot's steps (apart, so that RNG's stream and its cases stay as they were)
+RNG_DT = np.random.default_rng(13)
 
 
 def _unit(v):
@@ -82,6 +84,15 @@ def test_laws_match_reference(dim):
         assert laws.normal_dashpot(vn, f_n, delta, p, m_eff, zeta) == pytest.approx(
             ref.normal_dashpot(vn, f_n, delta, p, m_eff, zeta), rel=1e-12, abs=1e-300
         )
+        dt_d = 1e-4 * RNG_DT.random()
+        fd = laws.normal_dashpot_implicit(vn, f_n, delta, p, m_eff, zeta, dt_d)
+        assert fd == pytest.approx(ref.normal_dashpot_implicit(vn, f_n, delta, p, m_eff, zeta, dt_d), rel=1e-12,
+                                   abs=1e-300)  # fmt: skip
+        if fd > -f_n:  # not capped: f_d = -c (u + f_d dt / (2 m_eff)), the dashpot at the end rate
+            c = 2.0 * zeta * math.sqrt(m_eff * p * f_n / delta)
+            assert fd == pytest.approx(-c * (vn + 0.5 * dt_d * fd / m_eff), rel=1e-12, abs=1e-300)
+        assert laws.normal_dashpot_implicit(vn, f_n, delta, p, m_eff, zeta, 0.0) == laws.normal_dashpot(
+            vn, f_n, delta, p, m_eff, zeta)
     assert seen == {("slip", 0.0), ("slip", 1.0), ("roll", 0.0), ("roll", 1.0)}
 
 

@@ -41,14 +41,16 @@ def run_contact(scene, t_end=T_END):
 #: the contact laws' works are booked in the pass from the force-time velocities
 #: (f_t.v_t dt + the change of the stored energy), not from the kicks' mean velocities:
 #: their difference is part of ``unaccounted``: measured at C_u = 0.02, 1.0e-2 of the
-#: tangential work, 7.7e-3 of tangential + rolling, 1.5e-3 of the dashpot's (and 7e-5 of E0
-#: with the contact terms off; re-measured 2026-12-18: 1.006e-2, 7.7e-3, 1.49e-3). The
-#: bound is 2x the largest (the tangential law's); the dashpot's test has its own, 5e-3
-#: (3.4x its 1.5e-3). The stored spring energy (``contact_spring``, a potential
+#: tangential work, 7.7e-3 of tangential + rolling (and 7e-5 of E0 with the contact terms
+#: off; re-measured 2026-12-18: 1.006e-2, 7.7e-3). The dashpot's work is booked at the
+#: pair's predicted end-of-step rate, which leaves out the other contacts' dashpots of
+#: the step: -3.0e-3 of its work at C_u = 0.02, -1.6e-3 at 0.01 (first order; with the
+#: half-step rate before 2026-12-18: 1.5e-3). The bound is 2x the largest (the tangential
+#: law's); the dashpot's test has its own, 1e-2 (3.3x its 3.0e-3). The stored spring energy (``contact_spring``, a potential
 #: term of the total) is below this resolution here (0.24 J of 58 J at 2 ms, against a
 #: 0.27 J booking error): no test of its own yet
 CONTACT_TOL = 2e-2
-DASHPOT_TOL = 5e-3
+DASHPOT_TOL = 1e-2
 
 
 def test_budget_closes_with_tangential_springs():

@@ -10,7 +10,11 @@ of the contact laws, the SPH pressure pair force of (11),
     F_n,ij = m^2 (P_i + P_j)/(rho_i rho_j) |dW/dr(r_ij)|   (> 0: repulsive),
 
 and then, as the scene names them, the tangential spring with its Coulomb cap, the
-rolling spring-dashpot and the normal dashpot (effects/contact_laws.py). Grain i
+rolling spring-dashpot and the normal dashpot (effects/contact_laws.py): the springs
+and rolling torques in a first pass over the grains, the dashpots in a second, which
+reads every grain's acceleration of the step without them (a copy) so that the dashpot
+takes the pair's normal rate at the end of the kick-drift-kick step, implicit in its own
+force, not the half-step rate (docs/contact.md sec. 3). Grain i
 writes only its own accelerations, angular accelerations and its own row of the
 contact table (keyed by grain ids, effects/contact_history.py): gather-only, so the
 ``prange`` over grains needs no atomics. Each law's work over the step is returned
@@ -28,10 +32,10 @@ import numpy as np
 from .jit import njit, prange
 
 from .effects.contact_history import MAX_WALLS, is_bottom_key, mirror_key, prune, touch
-from .effects.contact_laws import contact_torque, contact_velocity, normal_dashpot, rolling_resistance
+from .effects.contact_laws import contact_torque, contact_velocity, normal_dashpot_implicit, rolling_resistance
 from .effects.contact_laws import tangential_spring
 from .effects.friction import boundary_rigid_velocity
-from .effects.mirror_walls import BOTTOM
+from .effects.mirror_walls import BOTTOM, W_AXIS, W_POS
 from .effects.rotation import spin_kick
 from .kernels import kernel_df
 from .pairs import row3
@@ -94,12 +98,14 @@ def spin3(dim, omega, i):
 
 @njit(cache=True)
 def contact_grain(i, CS, x, v, rho, p, ids, xs, vs, rs, irs, ps, bx, bv, bp, brho, bsrc, bwall, walls, order, nbr, nbr_n,
-                  grains_rot, table, pass_id, dt, CC):  # fmt: skip
+                  grains_rot, table, pass_id, dt, CC, a_all):  # fmt: skip
     """Grain i's contact forces: adds them to a[i] and its angular acceleration to
     alpha[i] (grains_rot = (a, omega, alpha)), updates row i of the table (keys,
     count, spring, roll, stamp, cstate; cstate[0] the overflow report). Returns the
     work [J] over the step of the tangential law (with the change of its stored
-    energy), of the rolling law (likewise) and of the normal dashpot, each <= 0."""
+    energy), of the rolling law (likewise) and of the normal dashpot, each <= 0.
+    The dashpot (RESTIT) reads a_all, every grain's acceleration of the step without
+    the dashpots [m/s^2], for the pair's normal rate at the end of the step."""
     DIM, KERNEL, DERIV, BOUNDARY, ROT, TSPRING, ROLL, RESTIT = CS
     (m, inv_h, inv_hd1, d_over_h, H, mu_t, mu_tw, mu_r, zeta_n, p_n, inertia, k_t, g_gg, g_gw, kr_gg, kr_gw,
      cr_gg, cr_gw, rr_gg, rr_gw) = CC  # fmt: skip
@@ -130,6 +136,7 @@ def contact_grain(i, CS, x, v, rho, p, ids, xs, vs, rs, irs, ps, bx, bv, bp, brh
         if BOUNDARY:
             grain = s >= 0
         wj = zero3
+        aj = zero3
         if grain:
             xj0, xj1, xj2 = row3(DIM, xs, s)
             inv_rhoj = irs[s]
@@ -140,6 +147,9 @@ def contact_grain(i, CS, x, v, rho, p, ids, xs, vs, rs, irs, ps, bx, bv, bp, brh
             key = ids[jj]
             if ROT:
                 wj = spin3(DIM, omega, jj)
+            if RESTIT:
+                aj = row3(DIM, a_all, jj)
+            share = 1.0
             weight = 0.5
             mu_p = mu_t
             g_t = g_gg
@@ -156,10 +166,18 @@ def contact_grain(i, CS, x, v, rho, p, ids, xs, vs, rs, irs, ps, bx, bv, bp, brh
             # the dashpot's normal rate is the pair's: a mirror ghost's r = 2 y closes at
             # twice the grain's speed (its own, mirrored velocity; m_eff = m/2 below)
             ub = row3(DIM, bv, b)
+            share = 1.0
             if bsrc[b] == BOTTOM:
                 key = -1 - MAX_WALLS - b
                 m_eff = m  # a fixed particle
             else:
+                share = 0.5  # the contact's normal rate is half the ghost pair's
+                if RESTIT:  # the ghost's acceleration: its grain's, mirrored (a wall site: the wall's normal one, 0)
+                    ax = int(walls[bwall[b], W_AXIS])
+                    sa = row3(DIM, a_all, bsrc[b])
+                    sgn = 0.0 if bx[b, ax] == walls[bwall[b], W_POS] else -1.0
+                    aj = (sa[0] * sgn if ax == 0 else sa[0], sa[1] * sgn if ax == 1 else sa[1],
+                          sa[2] * sgn if ax == 2 else sa[2])  # fmt: skip
                 key = mirror_key(bwall[b], bsrc[b], i, ids)  # its own ghost's or another grain's
                 m_eff = 0.5 * m  # a mirror ghost: r = 2 y closes at twice the grain's speed
             weight = 1.0
@@ -226,9 +244,17 @@ def contact_grain(i, CS, x, v, rho, p, ids, xs, vs, rs, irs, ps, bx, bv, bp, brh
             t1 += mt[1]
             t2 += mt[2]
         if RESTIT:
+            # the pair's normal rate at the end of the step: the half-step rate, dt/2 times
+            # the normal relative acceleration of the step's other forces, and the
+            # dashpot's own share, implicit (contact_laws.normal_dashpot_implicit)
+            ai = row3(DIM, a_all, i)
             vn_pair = (ui[0] - ub[0]) * nv[0] + (ui[1] - ub[1]) * nv[1] + (ui[2] - ub[2]) * nv[2]
-            fd = normal_dashpot(vn_pair, f_n, H - r, p_n, m_eff, zeta_n)
-            work_d += weight * fd * v_n * dt
+            an_pair = (ai[0] - aj[0]) * nv[0] + (ai[1] - aj[1]) * nv[1] + (ai[2] - aj[2]) * nv[2]
+            u_end = vn_pair + 0.5 * dt * an_pair
+            fd = normal_dashpot_implicit(u_end, f_n, H - r, p_n, m_eff, zeta_n, dt)
+            # booked with the same end rate (the midpoint of the kicks that apply it):
+            # fd w <= 0, w = u_end + fd dt / (2 m_eff) has the sign of u_end
+            work_d += weight * fd * share * (u_end + 0.5 * dt * fd / m_eff) * dt
             f0 += fd * nv[0]
             f1 += fd * nv[1]
             f2 += fd * nv[2]
@@ -270,12 +296,23 @@ def _contact_pass(n, CS, grains, bnd, cells, xs, vs, rs, irs, ps, nbr, nbr_n, ct
     wk_t = 0.0
     wk_r = 0.0
     wk_d = 0.0
-    for i in prange(n):
-        c_t, c_r, c_d = contact_grain(i, CS, x, v, rho, p, ids, xs, vs, rs, irs, ps, bx, bv, bp, brho, bsrc, bwall, walls,
-                                      order, nbr, nbr_n, grains_rot, table, pass_id, dt, CC)  # fmt: skip
-        wk_t += c_t
-        wk_r += c_r
-        wk_d += c_d
+    DIM, KERNEL, DERIV, BOUNDARY, ROT, TSPRING, ROLL, RESTIT = CS
+    # two passes: the springs, rolling torques and spins first; then the dashpots, which
+    # need every grain's acceleration of the step without them (a copy: gather-only)
+    if ROT or TSPRING or ROLL:
+        CS1 = (DIM, KERNEL, DERIV, BOUNDARY, ROT, TSPRING, ROLL, False)
+        for i in prange(n):
+            c_t, c_r, c_d = contact_grain(i, CS1, x, v, rho, p, ids, xs, vs, rs, irs, ps, bx, bv, bp, brho, bsrc, bwall,
+                                          walls, order, nbr, nbr_n, grains_rot, table, pass_id, dt, CC, a)  # fmt: skip
+            wk_t += c_t
+            wk_r += c_r
+    if RESTIT:
+        a_all = a.copy()
+        CS2 = (DIM, KERNEL, DERIV, BOUNDARY, False, False, False, True)
+        for i in prange(n):
+            c_t, c_r, c_d = contact_grain(i, CS2, x, v, rho, p, ids, xs, vs, rs, irs, ps, bx, bv, bp, brho, bsrc, bwall,
+                                          walls, order, nbr, nbr_n, grains_rot, table, pass_id, dt, CC, a_all)  # fmt: skip
+            wk_d += c_d
     acc[ACC_TANGENTIAL] += wk_t
     acc[ACC_ROLLING] += wk_r
     acc[ACC_DASHPOT] += wk_d

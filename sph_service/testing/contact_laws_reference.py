@@ -68,5 +68,14 @@ def normal_dashpot(v_n, f_n, delta, p, m_eff, zeta):
     return max(-2.0 * zeta * math.sqrt(m_eff * k_loc) * v_n, -f_n)
 
 
+def normal_dashpot_implicit(u, f_n, delta, p, m_eff, zeta, dt):
+    """f_d = -c w with w = u + f_d dt / (2 m_eff), solved for f_d; capped at -f_n."""
+    if delta <= 0.0 or f_n <= 0.0:
+        return 0.0
+    c = 2.0 * zeta * math.sqrt(m_eff * p * f_n / delta)
+    # the linear equation f = -c (u + f dt / (2 m_eff)) for f
+    return max(-c * u / (1.0 + c * dt / (2.0 * m_eff)), -f_n)
+
+
 def moment_of_inertia(m, d, dim):
     return m * d * d / (8.0 if dim == 2 else 10.0)

@@ -84,17 +84,21 @@ def advance(x, u, w, ids, table, fn_of_r, prm, dt, steps, step0=0):
     return works
 
 
-def engine_contact_reference(sim, table, dt):
+def engine_contact_reference(sim, table, dt, a_rest=None):
     """The engine's contact pass (engine/contact.py), the slow way: every grain against
     every grain and boundary particle within the support, the plain laws of
     :mod:`.contact_laws_reference`, a dict per grain as the contact table.
 
     sim: a Simulation whose densities, pressures and boundary particles are those of
     the pass (read from sim: forces_reference checks them); table: {grain id: {key:
-    (xi, M)}} before the pass; dt: the pass's step [s]. Returns (a, alpha, new table,
+    (xi, M)}} before the pass; dt: the pass's step [s]; a_rest: (n, dim) the grains'
+    accelerations of the step before the contact pass [m/s^2] (forces_reference's; None:
+    zero), which the dashpot's end-of-step rate reads. Returns (a, alpha, new table,
     (work_t, work_r, work_d)): the contact share of the accelerations [m/s^2], the
     angular accelerations [1/s^2] (2D: z column), the table after the pass and the
-    laws' works [J] (each grain-grain pair once)."""
+    laws' works [J] (each grain-grain pair once). As the engine: the springs and rolling
+    torques first, then the dashpots, at the pair's normal rate at the end of the step
+    predicted from every acceleration but the dashpots' and implicit in its own."""
     from ..engine import stepper as st
     from ..engine.contact import contact_consts
     from ..engine.effects.mirror_walls import BOTTOM
@@ -123,11 +127,12 @@ def engine_contact_reference(sim, table, dt):
     alpha = np.zeros((n, 3))
     new = {}
     works = np.zeros(3)
+    dashpots = []  # (i, partner index (grain >= 0, boundary -1 - b), n, f_n, delta, m_eff, weight, share)
     for i in range(n):
         partners = []
         for j in range(n):
             if j != i:
-                partners.append((x3[j], u3[j], w3[j], sim.rho[j], sim.p[j], int(sim.ids[j]), True, m / 2, u3[j]))
+                partners.append((x3[j], u3[j], w3[j], sim.rho[j], sim.p[j], int(sim.ids[j]), True, m / 2, u3[j], j))
         for b in range(n_b):
             ub = np.zeros(3)
             if sim.bsrc[b] == BOTTOM:
@@ -140,10 +145,10 @@ def engine_contact_reference(sim, table, dt):
                 ub[int(sim.walls[w, st.W_AXIS])] = sim.walls[w, st.W_VEL]
             bv3 = np.zeros(3)
             bv3[:dim] = sim.bv[b]  # the dashpot's normal rate: the ghost's own (mirrored) velocity
-            partners.append((bx3[b], ub, np.zeros(3), sim.brho[b], sim.bp[b], key, False, m_eff, bv3))
+            partners.append((bx3[b], ub, np.zeros(3), sim.brho[b], sim.bp[b], key, False, m_eff, bv3, -1 - b))
         row_old = table.get(int(sim.ids[i]), {})
         row = {}
-        for xj, uj, wj, rhoj, pj, key, grain, m_eff, ubj in partners:
+        for xj, uj, wj, rhoj, pj, key, grain, m_eff, ubj, idx in partners:
             e = x3[i] - xj
             r = float(np.sqrt(e @ e))
             if r >= H or r <= 0.0:
@@ -174,12 +179,31 @@ def engine_contact_reference(sim, table, dt):
             else:
                 mr2 = mr
             if spec.restitution:
-                fd = law.normal_dashpot(float((u3[i] - ubj) @ nv), f_n, H - r, p_n, m_eff, zeta_n)
-                works[2] += wt * fd * vn * dt
-                f += fd * nv
+                vn_pair = float((u3[i] - ubj) @ nv)
+                share = 0.5 if not grain and not h.is_bottom_key(key) else 1.0  # a ghost: half the pair's rate
+                dashpots.append((i, idx, nv, f_n, H - r, m_eff, wt, share, vn_pair))
             a[i] += f / m
             row[key] = (np.asarray(xi2, float), np.asarray(mr2, float))
         new[int(sim.ids[i])] = row
+    # the dashpots: every grain's acceleration of the step without them
+    a_all = a.copy()
+    if a_rest is not None:
+        a_all[:, :dim] += a_rest
+    for i, idx, nv, f_n, delta, m_eff, wt, share, vn_pair in dashpots:
+        if idx >= 0:
+            aj = a_all[idx]
+        elif sim.bsrc[-1 - idx] == BOTTOM:
+            aj = np.zeros(3)
+        else:  # a ghost: its grain's acceleration mirrored; a wall site: the wall's normal one (0)
+            b = -1 - idx
+            w = int(sim.bwall[b])
+            ax = int(sim.walls[w, st.W_AXIS])
+            aj = a_all[int(sim.bsrc[b])].copy()
+            aj[ax] = 0.0 if sim.bx[b, ax] == sim.walls[w, st.W_POS] else -aj[ax]
+        u_end = vn_pair + 0.5 * dt * float((a_all[i] - aj) @ nv)
+        fd = law.normal_dashpot_implicit(u_end, f_n, delta, p_n, m_eff, zeta_n, dt)
+        works[2] += wt * fd * share * (u_end + 0.5 * dt * fd / m_eff) * dt
+        a[i] += fd * nv / m
     alpha_out = alpha if dim == 3 else alpha[:, 2:3]
     return a[:, :dim], alpha_out, new, tuple(works)
 

@@ -214,3 +214,25 @@ def normal_dashpot(v_n, f_n, delta, p, m_eff, zeta):
     if fd < -f_n:
         fd = -f_n
     return fd
+
+
+@njit(cache=True)
+def normal_dashpot_implicit(u, f_n, delta, p, m_eff, zeta, dt):
+    """The normal dashpot of :func:`normal_dashpot` [N] at the pair's normal rate at the
+    end of the step, implicit in its own force (docs/contact.md sec. 3).
+
+    u: the pair's normal rate [m/s] predicted at the end of the kick-drift-kick step
+    from every force of the step but this dashpot (the caller: the half-step rate plus
+    dt/2 times the pair's normal relative acceleration); dt: the step [s]. With
+    c = 2 zeta sqrt(m_eff k_loc) and the end rate w = u + f_d dt / (2 m_eff),
+    f_d = -c w gives f_d = -c u / (1 + c dt / (2 m_eff)), never pulling (f_d >= -f_n).
+    dt = 0 is :func:`normal_dashpot`. Evaluated at the half-step rate instead, the
+    dashpot lags by dt/2, a first-order error in dt / t_c of the restitution.
+    """
+    if delta <= 0.0 or f_n <= 0.0:
+        return 0.0
+    c = 2.0 * zeta * math.sqrt(m_eff * p * f_n / delta)
+    fd = -c * u / (1.0 + 0.5 * dt * c / m_eff)
+    if fd < -f_n:
+        fd = -f_n
+    return fd
