@@ -24,7 +24,8 @@ from sph_service.engine.effects.contact_history import MAX_WALLS
 from sph_service.engine.effects.dashpot_calibration import drop_restitution
 from sph_service.testing.contact_pass_reference import table_of
 
-from .test_contact_engine import G, angular_momentum, check_pass_against_reference, free_cluster, full_sim
+from .test_contact_engine import G, assert_contact_work_never_positive, assert_momenta_conserved
+from .test_contact_engine import check_pass_against_reference, free_cluster, full_sim
 from .test_contact_engine import grain_on_floor, rebound, settle_and_tilt
 
 SMALL_3D = dict(geometry__layers=3, geometry__per_layer=3, geometry__jitter=0.15)
@@ -60,16 +61,8 @@ def test_3d_angular_momentum_of_an_isolated_cluster_is_conserved():
     rng = np.random.default_rng(5)
     sim.v[:] = rng.normal(0.0, 0.3, sim.v.shape)
     sim.omega[:] = rng.normal(0.0, 40.0, sim.omega.shape)
-    sim.initialise()
-    l0, size = angular_momentum(sim)
-    assert l0.shape == (3,)
-    p0 = sim.v.sum(0)
-    sim.advance_to(1.0, max_steps=400)
-    l1, _ = angular_momentum(sim)
-    assert np.abs(l1 - l0).max() < 1e-12 * size
-    np.testing.assert_allclose(sim.v.sum(0), p0, atol=1e-12 * np.abs(sim.v).sum())
-    e = sim.energy()
-    assert e["work_tangential"] < 0.0 and e["work_rolling"] < 0.0 and e["work_dashpot"] < 0.0
+    assert sim.omega.shape == (sim.n, 3)  # a 3-vector per sphere
+    assert_momenta_conserved(sim)
 
 
 @pytest.mark.parametrize("deriv", ["composite", "analytic"])
@@ -77,20 +70,7 @@ def test_3d_friction_and_rolling_work_never_positive_at_any_step(deriv):
     """At every step of a collapsing 3D column of spinning spheres (gate open at once),
     the booked dissipation of the tangential springs, of the rolling springs and the
     dashpot's work are each <= 0 (the 2D test's check and bound, 1e-18 J)."""
-    sim = full_sim(deriv, dim=3, gate__open_time=0.0, **SMALL_3D)
-    sim.initialise()
-    sim.omega[:] = np.random.default_rng(7).normal(0.0, 30.0, sim.omega.shape)
-    last = sim.energy()
-    seen = np.zeros(3)
-    for _ in range(300):
-        sim.advance_to(1.0, max_steps=1)
-        e = sim.energy()
-        for k, key in enumerate(("work_tangential", "work_rolling", "work_dashpot")):
-            step = e[key] - last[key]
-            assert step <= 1e-18, (key, step)
-            seen[k] += step
-        last = e
-    assert (seen < 0).all()
+    assert_contact_work_never_positive(full_sim(deriv, dim=3, gate__open_time=0.0, **SMALL_3D))
 
 
 def _track(sim, n, dt=0.01):

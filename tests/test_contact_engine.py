@@ -137,13 +137,18 @@ def test_angular_momentum_of_an_isolated_cluster_is_conserved():
     -(r/2) n x f_t, its rolling torques are opposite, its normal forces central: sum
     m x x u + I omega is conserved to round-off (1e-12 of the sum of the terms' sizes;
     measured ~1e-15) over 400 steps in which contacts stick, slide, open and close."""
-    sim = free_cluster()
+    assert_momenta_conserved(free_cluster())
+
+
+def assert_momenta_conserved(sim, steps=400):
+    """Run ``steps`` steps: angular momentum (sum m x x u + I omega) within 1e-12 of its
+    terms' sizes, momentum within 1e-12 of sum |u|, and every contact law dissipated."""
     sim.initialise()
     l0, size = angular_momentum(sim)
     p0 = sim.v.sum(0)
-    sim.advance_to(1.0, max_steps=400)
+    sim.advance_to(1.0, max_steps=steps)
     l1, _ = angular_momentum(sim)
-    assert np.abs(l1 - l0).max() < 1e-12 * size
+    assert l1.shape == l0.shape and np.abs(l1 - l0).max() < 1e-12 * size
     np.testing.assert_allclose(sim.v.sum(0), p0, atol=1e-12 * np.abs(sim.v).sum())
     e = sim.energy()
     assert e["work_tangential"] < 0.0 and e["work_rolling"] < 0.0 and e["work_dashpot"] < 0.0
@@ -155,12 +160,18 @@ def test_friction_and_rolling_work_never_positive_at_any_step(deriv):
     tangential springs (work + change of their stored energy), of the rolling springs
     and the work of the dashpot are each <= 0 (docs/contact.md sec. 5-6: the laws are
     dissipative for every input; a sign error or a missing half of a pair would break it)."""
-    sim = full_sim(deriv, gate__open_time=0.0, **SMALL)
+    assert_contact_work_never_positive(full_sim(deriv, gate__open_time=0.0, **SMALL))
+
+
+def assert_contact_work_never_positive(sim, steps=300):
+    """Spin every grain at random (30 rad/s rms), run ``steps`` steps one at a time and
+    check that each contact law's booked work per step is <= 1e-18 J and that each
+    did dissipate over the run."""
     sim.initialise()
     sim.omega[:] = np.random.default_rng(7).normal(0.0, 30.0, sim.omega.shape)
     last = sim.energy()
     seen = np.zeros(3)
-    for _ in range(300):
+    for _ in range(steps):
         sim.advance_to(1.0, max_steps=1)
         e = sim.energy()
         for k, key in enumerate(("work_tangential", "work_rolling", "work_dashpot")):
