@@ -40,3 +40,23 @@ def test_a_scene_cut_to_n_grains_keeps_its_layers_width_and_effects():
     cut = serial_crossover.scene_cut(src, 400)
     assert cut.geometry.per_layer == full.geometry.per_layer == 40 and cut.geometry.layers == 10
     assert cut.effects == full.effects and "tangential_spring" in cut.effects
+
+
+def test_contact_scenes_run_the_parallel_loop_from_fewer_grains():
+    """stepper.serial_below: 4000 grains for the resting-tank kind of scene, 1000 once the
+    contact pass runs (its grain step is ~8x dearer; measured crossover below 1000,
+    benchmarks/results/serial_crossover_contact.json). The lab contact column of a = 1
+    (1,880 grains) gets the parallel loop, the paper column (110) and a 1,880-grain column
+    without contact effects the serial one."""
+    import tomllib
+
+    from sph_service.assembly import build_simulation
+    from sph_service.contact import lab_scenes as lab
+    from sph_service.engine import stepper as st
+    from sph_service.scene import load_scene
+
+    contact = build_simulation(load_scene(tomllib.loads(lab.scene_toml("contact", 1, 1, 40)[1])))
+    friction = build_simulation(load_scene(tomllib.loads(lab.scene_toml("friction", 1, 1, 40)[1])))
+    assert contact.n == friction.n == 1880
+    assert st.serial_below(contact.spec) == st.SERIAL_BELOW_CONTACT == 1000 and contact.parallel
+    assert st.serial_below(friction.spec) == st.SERIAL_BELOW == 4000 and not friction.parallel

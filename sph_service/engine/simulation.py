@@ -40,9 +40,7 @@ LIST_STATE = ("_nbr", "_nbr_n", "_x_ref", "_wall_ref", "_lstate", "bsrc", "bwall
 #: collapsing column, idle machine (benchmarks/results/skin_scan.json, README)
 DEFAULT_SKIN = 0.2
 
-#: below this many grains the time loop is the serial twin of the stepper (make_stepper): each parallel
-#: loop costs a fork/join that outweighs the work of a few thousand grains (and stalls on a busy machine)
-SERIAL_BELOW = 4000
+SERIAL_BELOW, SERIAL_BELOW_CONTACT = st.SERIAL_BELOW, st.SERIAL_BELOW_CONTACT  # stepper.serial_below
 
 #: initial contact-table slots per grain (effects/contact_history.py): a grain of equal discs touches at
 #: most 6 others, of equal spheres 12, plus walls and bottom particles; a fuller row grows the table
@@ -94,7 +92,7 @@ class Simulation:
     def __init__(self, spec, params, meta, x, v, walls, bottom, b_origin, b_count, dom_lo, dom_hi, dtype,
                  parallel: bool | None = None, skin: float | None = None):
         """parallel: run the time loop on numba's threads when there are more than one
-        (None: when there are at least SERIAL_BELOW grains); otherwise, and always on a
+        (None: from stepper.serial_below(spec) grains on); otherwise, and always on a
         single numba thread, the serial twin runs (stepper.make_stepper).
         skin: the neighbour list's skin [m] (set_neighbour_skin; None: DEFAULT_SKIN d)."""
         self.spec = spec
@@ -161,7 +159,7 @@ class Simulation:
         self.acc = np.zeros(st.N_ACC, dtype=np.float64)
         self.status = np.zeros(5, dtype=np.int64)  # code, step, grain, n_boundary, list size
         self.cstate = np.zeros(2, dtype=np.int64)  # contact table: overflow need, pass counter
-        self.parallel = n >= SERIAL_BELOW if parallel is None else bool(parallel)
+        self.parallel = n >= st.serial_below(spec) if parallel is None else bool(parallel)
         self.energy0 = None
         perm_f, perm_i = self._permuted()
         self._tmp_f = np.zeros((n, max(a.shape[1] for a in perm_f)), dtype=f)

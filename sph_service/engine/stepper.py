@@ -100,6 +100,21 @@ after_density_terms = after_forces_terms = kick_terms = force_share_terms = step
 pair_consts_terms = pair_zero_terms = pair_store_terms = step_terms
 
 
+#: below this many grains the time loop is the serial twin (make_stepper(spec, False)): each parallel
+#: loop costs a fork/join that outweighs the work of a few thousand grains (and stalls on a busy machine)
+SERIAL_BELOW = 4000
+#: ... and with the contact pass (engine/contact.py), whose work per grain is ~8x a resting column's
+#: (benchmarks/results/contact_cost.json): the parallel loops took 0.84 of the serial time at 1000, 2000
+#: and 3720 grains of the lab a = 2 contact column, bit for bit the same (2 threads, idle machine;
+#: benchmarks/results/serial_crossover_contact.json). Below 1000 not measured.
+SERIAL_BELOW_CONTACT = 1000
+
+
+def serial_below(spec: StepperSpec) -> int:
+    """The grain count from which a Simulation runs the parallel time loop (on > 1 thread)."""
+    return SERIAL_BELOW_CONTACT if contact_structure(spec)[1] else SERIAL_BELOW
+
+
 @functools.lru_cache(maxsize=None)
 def make_stepper(spec: StepperSpec, parallel: bool = True):
     """Compile (or load from numba's cache) the time loop for one scene structure.
