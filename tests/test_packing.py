@@ -65,7 +65,7 @@ def test_deposited_column_is_levelled_at_the_lattice_top_inside_the_column():
     lattice's top layer, and fewer than the lattice's (measured 100 of 110 for seeds 1 and 3:
     the deposit holds vacancies; the bound 0.75-0.97 of the count says it is neither the
     full lattice nor a loose heap). Not a random packing: on the regular bottom row the
-    deposit grows the same triangular order (bond order |psi6| 0.98-1.0, docs/contact.md
+    deposit grows the same triangular order (measured bond order |psi6| 0.98-1.0, docs/contact.md
     sec. 14), with vacancies: fewer six-contact grains than the lattice (measured 53 and 20
     of 100 against 80 of 110)."""
     sc = load_scene("paper_collapse", {"geometry.packing": "deposited", "geometry.seed": 3})
