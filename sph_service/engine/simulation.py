@@ -40,7 +40,7 @@ LIST_STATE = ("_nbr", "_nbr_n", "_x_ref", "_wall_ref", "_lstate", "bsrc", "bwall
 #: collapsing column, idle machine (benchmarks/results/skin_scan.json, README)
 DEFAULT_SKIN = 0.2
 
-SERIAL_BELOW, SERIAL_BELOW_CONTACT = st.SERIAL_BELOW, st.SERIAL_BELOW_CONTACT  # stepper.serial_below
+SERIAL_BELOW = st.SERIAL_BELOW  # (contact scenes: stepper.serial_below)
 
 #: initial contact-table slots per grain (effects/contact_history.py): a grain of equal discs touches at
 #: most 6 others, of equal spheres 12, plus walls and bottom particles; a fuller row grows the table
