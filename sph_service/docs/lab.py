@@ -268,3 +268,38 @@ def misses(variant: str):
         return "\n".join(lines)
 
     return render
+
+
+def _mean_sd(values: list, f: str = "{:.2f}") -> str:
+    """``mean ± sd`` (ddof = 1) of the non-missing values (one: ``(1 seed)``)."""
+    xs = [float(x) for x in values if x is not None]
+    if not xs:
+        return DASH
+    m = sum(xs) / len(xs)
+    if len(xs) == 1:
+        return f"{f.format(m)} (1 seed)"
+    sd = (sum((x - m) ** 2 for x in xs) / (len(xs) - 1)) ** 0.5
+    return f"{f.format(m)} ± {f.format(sd)}"
+
+
+def size_effect(doc) -> str:
+    """benchmarks/lab_size_effect.py: one variant and a of the lab series at L_i = 40 d
+    and at a wider column, ensemble cells ``mean ± sd`` over the seeds."""
+    rows = []
+    for size, rs in sorted(doc["sizes"].items(), key=lambda kv: int(kv[0])):
+        if not rs:
+            rows.append([f"{size} d", DASH] + [DASH] * 7)
+            continue
+        dev = [r["normalised_runout_front"] / r["rods"] - 1.0 for r in rs if r.get("rods") and r.get("normalised_runout_front") is not None]
+        rest = sum(1 for r in rs if r.get("came_to_rest"))
+        cpu = [r.get("case_cpu_s") for r in rs]
+        rows.append([f"{size} d", f"{len(rs)} ({rs[0]['n_particles']} grains)", _mean_sd([r["aspect_ratio"] for r in rs], "{:.3f}"),
+                     _mean_sd([r["normalised_runout_front"] for r in rs]), _mean_sd([100 * x for x in dev], "{:.0f}") + " %",
+                     _mean_sd([r["normalised_runout_farthest"] for r in rs]), _mean_sd([r["repose_deg"] for r in rs], "{:.1f}"),
+                     f"{rest} of {len(rs)}", _mean_sd(cpu, "{:.0f}")])  # fmt: skip
+    head = ["L_i", "seeds", "a (built)", "front (L-L_i)/L_i", "front vs rods", "farthest (L-L_i)/L_i",
+            "repose [deg]", "at rest within 6 tau", "CPU s per case"]  # fmt: skip
+    versions = sorted({str(r.get("code_version"))[:7] for rs in doc["sizes"].values() for r in rs})
+    m = doc.get("metadata", {})
+    return table(head, rows) + (f"\n\n({doc['variant']} variant, nominal a = {doc['a_nominal']:g}; {doc['rods']}; "
+                                f"code versions {', '.join(versions)}; stored {str(m.get('started', ''))[:10]})")

@@ -54,6 +54,7 @@ HYDRO_ROUTES = "docs/accuracy/hydrostatic_routes_study.json"
 HYDRO_SPREAD = "docs/accuracy/hydrostatic_spread.json"
 HYDRO_DRIFT = "docs/accuracy/hydrostatic_drift.json"
 LAB = "docs/collapse/lab_series.json"
+LAB_SIZE = "benchmarks/results/lab_size_effect_a1.json"
 # benchmarks/results/: each stored by the command beside it (run on a quiet machine)
 ENGINE_2D = "benchmarks/results/engine_2d.json"
 ENGINE_2D_CMD = f"python benchmarks/engine.py --threads 1,2 --repeats 3 --out {ENGINE_2D}"
@@ -134,6 +135,8 @@ REGISTRY: dict[str, Figure] = {
     "lab_friction": Figure(LAB, lab.variant_table("friction"), "lab-scale series, frictional variant"),
     "lab_contact": Figure(LAB, lab.variant_table("contact"), "lab-scale series, contact-physics variant"),
     "lab_targets": Figure(LAB, lab.targets, "issue 12's targets, met or missed"),
+    "lab_size_effect": Figure(LAB_SIZE, lab.size_effect, "the contact a = 1 column at L_i = 40 d and 80 d",
+                              command=f"python benchmarks/lab_size_effect.py --out {LAB_SIZE}"),
     "lab_profiles": Figure(LAB, lab.profiles, "ensemble-mean final surface profiles"),
     "lab_runs": Figure(LAB, lab.runs, "the runs the lab summary holds"),
     "lab_power_laws": Figure(LAB, lab.power_laws, "power laws fitted to the lab-scale fronts"),
