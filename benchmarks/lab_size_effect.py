@@ -11,8 +11,11 @@ does: the scene of sph_service.contact.lab_scenes.scene_toml with ``per_layer`` 
 layer (c_s by docs/model.md eq. 25 for its height, gate, end at gate + 6 tau, the glass
 preset), run by sph_service.study.collapse.lab_case into DIR/L<per_layer>_s<seed>/ (its
 row in row.json; resumable: a seed with a row is not rerun; DIR is never committed).
-The stored JSON holds the wide column's rows and the 40 d rows of the same variant and a,
-each with its code version; docs/contact.md quotes it (python -m sph_service.docs).
+The stored JSON holds, per size, the rows (study.lab_series.slim, each with its code
+version) and their statistics, scalings and target checks (study.lab_series.aggregate,
+as the series' own summary); docs/collapse.md quotes it (python -m sph_service.docs).
+The cases run in plain processes, not on the sweep runner (sph_service.sweeps, as
+benchmarks/lab_series.py does).
 """
 
 from __future__ import annotations
@@ -29,12 +32,6 @@ import _evidence  # first: the OpenMP wait policy before numba loads
 
 ROOT = Path(_evidence.ROOT)
 LAB = ROOT / "docs/collapse/lab_series.json"
-
-#: the row's fields the stored result keeps (sph_service.study.collapse.lab_row, final_motion)
-KEEP = ("variant", "a_nominal", "seed", "aspect_ratio", "status", "n_particles", "came_to_rest",
-        "time_to_rest_after_gate_tau", "tau_s", "normalised_runout_front", "normalised_runout_farthest",
-        "final_height_over_H_i", "repose_deg", "final_kinetic_over_threshold", "kinetic_outside_fraction",
-        "outside_grains", "case_wall_s", "case_cpu_s", "code_version")  # fmt: skip
 
 CHILD = """
 import json, os, sys, time
@@ -75,7 +72,7 @@ def run_cases(args, seeds) -> None:
 def lab_rows(variant: str, aspect: float) -> list[dict]:
     """The lab series' stored rows of ``variant`` at nominal a (40 d)."""
     rows = json.loads(LAB.read_text())["rows"]
-    return [{k: r.get(k) for k in KEEP} for r in rows if r["variant"] == variant and r["a_nominal"] == aspect]
+    return [r for r in rows if r["variant"] == variant and r["a_nominal"] == aspect]
 
 
 def main(argv=None) -> int:
@@ -93,25 +90,22 @@ def main(argv=None) -> int:
     t0 = time.time()
     if not args.collect_only:
         run_cases(args, seeds)
+    from sph_service.study.lab_series import aggregate, slim
+
     wide = []
     for s in seeds:
         path = case_dir(Path(args.dir), args.per_layer, s) / "row.json"
         if path.exists():
             row = json.loads(path.read_text())
-            wide.append({**{k: row.get(k) for k in KEEP}, "seed": s})
-    from sph_service.contact.lab_scalings import runout_2d_rods
-
-    sizes = {"40": lab_rows(args.variant, args.aspect), str(args.per_layer): wide}
-    for rows in sizes.values():
-        for r in rows:  # the true-2D family's runout at the column's built a (docs/collapse.md)
-            r["rods"] = float(runout_2d_rods(r["aspect_ratio"])) if r.get("aspect_ratio") else None
+            wide.append(slim({**row, "seed": s, "load_average": row.get("load_average_end")}))
+    sizes = {}
+    for size, rows in (("40", lab_rows(args.variant, args.aspect)), (str(args.per_layer), wide)):
+        # the lab series' own statistics, scalings and target checks (sph_service.study.lab_series)
+        sizes[size] = {"rows": rows, "aggregate": aggregate(rows)[args.variant][0] if rows else None}
     result = {
         "what": f"size effect: the lab series' {args.variant} a = {args.aspect:g} column at L_i = {args.per_layer} d "
                 "beside its 40 d rows (docs/collapse/lab_series.json)",
-        "variant": args.variant, "a_nominal": args.aspect,
-        "rods": "true 2D rods: 3.25 a^0.96 (0.65 < a < 1.5), 3.80 a^0.73 above (arXiv:1512.05180)",
-        "sizes": sizes,
-        "wall_s_this_run": time.time() - t0,
+        "variant": args.variant, "a_nominal": args.aspect, "sizes": sizes, "wall_s_this_run": time.time() - t0,
     }  # fmt: skip
     _evidence.finish(result, meta, args.out)
     return 0

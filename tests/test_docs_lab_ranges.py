@@ -99,22 +99,25 @@ def test_generated_tables_say_outside_the_range_and_what_the_family_states():
     assert "(extrapolated)" in lab.variant_table("contact")(doc).splitlines()[2]
 
 
+
 def test_size_effect_table_states_the_ensembles_and_the_deviation_from_the_rods():
     """benchmarks/lab_size_effect.py's table (sph_service.docs.lab.size_effect) from
-    hand-made rows: at 40 d two seeds with fronts 2.0 and 2.4 against rods 4.0 (-50 %
-    and -40 %: mean -45 %, sd 7 %), at 80 d one seed at rest with front 3.0 against
-    3.0 (+0 %); the sizes in increasing order."""
+    hand-made rows reduced by the lab series' own aggregate: at 40 d two seeds with
+    fronts 2.0 and 2.4 (mean 2.20, sd 0.28) against the rods' 3.25 a^0.96 = 3.25 at a = 1
+    (-32 %), at 80 d one seed with front 3.25 (+0 %); sizes in increasing order."""
     from sph_service.docs import lab
+    from sph_service.study.lab_series import aggregate
 
-    def row(front, rods, rest, seed):
-        return {"seed": seed, "aspect_ratio": 1.0, "n_particles": 10, "normalised_runout_front": front, "rods": rods,
-                "normalised_runout_farthest": 2 * front, "repose_deg": 20.0, "came_to_rest": rest,
-                "case_cpu_s": 5.0, "code_version": "abcdef0123"}  # fmt: skip
+    def size(rows):
+        for r in rows:
+            r.update(n_particles=10, case_cpu_s=5.0, code_version="abcdef0123", load_average_start=1.0)
+        return {"rows": rows, "aggregate": aggregate(rows)["contact"][0]}
 
-    doc = {"variant": "contact", "a_nominal": 1.0, "rods": "rods", "metadata": {"started": "2026-12-18T14:00"},
-           "sizes": {"80": [row(3.0, 3.0, True, 1)], "40": [row(2.0, 4.0, False, 1), row(2.4, 4.0, False, 2)]}}
+    doc = {"variant": "contact", "a_nominal": 1.0,
+           "sizes": {"80": size([_row("contact", 1.0, 1, 3.25, 0.9)]),
+                     "40": size([_row("contact", 1.0, 1, 2.0, 0.9), _row("contact", 1.0, 2, 2.4, 0.9)])}}
     lines = lab.size_effect(doc).splitlines()
     assert lines[2].startswith("| 40 d | 2 (10 grains) |") and lines[3].startswith("| 80 d | 1 (10 grains) |")
-    assert "| 2.20 ± 0.28 | -45 ± 7 % |" in lines[2] and "| 0 of 2 |" in lines[2]
-    assert "| 3.00 (1 seed) | 0 (1 seed) % |" in lines[3] and "| 1 of 1 |" in lines[3]
+    assert "| 2.20 ± 0.28 | 3.25: -32% |" in lines[2] and "| 2 of 2 |" in lines[2]
+    assert "| 3.25 (1 seed) | 3.25: +0% |" in lines[3] and "| 1 of 1 |" in lines[3]
     assert "code versions abcdef0" in lines[-1]

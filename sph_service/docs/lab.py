@@ -270,36 +270,26 @@ def misses(variant: str):
     return render
 
 
-def _mean_sd(values: list, f: str = "{:.2f}") -> str:
-    """``mean ± sd`` (ddof = 1) of the non-missing values (one: ``(1 seed)``)."""
-    xs = [float(x) for x in values if x is not None]
-    if not xs:
-        return DASH
-    m = sum(xs) / len(xs)
-    if len(xs) == 1:
-        return f"{f.format(m)} (1 seed)"
-    sd = (sum((x - m) ** 2 for x in xs) / (len(xs) - 1)) ** 0.5
-    return f"{f.format(m)} ± {f.format(sd)}"
-
 
 def size_effect(doc) -> str:
     """benchmarks/lab_size_effect.py: one variant and a of the lab series at L_i = 40 d
-    and at a wider column, ensemble cells ``mean ± sd`` over the seeds."""
-    rows = []
-    for size, rs in sorted(doc["sizes"].items(), key=lambda kv: int(kv[0])):
-        if not rs:
-            rows.append([f"{size} d", DASH] + [DASH] * 7)
+    and at a wider column (each size's statistics from study.lab_series.aggregate)."""
+    rows, versions, loads = [], set(), []
+    for size, got in sorted(doc["sizes"].items(), key=lambda kv: int(kv[0])):
+        g = got["aggregate"]
+        if g is None:
+            rows.append([f"{size} d"] + [DASH] * 8)
             continue
-        dev = [r["normalised_runout_front"] / r["rods"] - 1.0 for r in rs if r.get("rods") and r.get("normalised_runout_front") is not None]
-        rest = sum(1 for r in rs if r.get("came_to_rest"))
-        cpu = [r.get("case_cpu_s") for r in rs]
-        rows.append([f"{size} d", f"{len(rs)} ({rs[0]['n_particles']} grains)", _mean_sd([r["aspect_ratio"] for r in rs], "{:.3f}"),
-                     _mean_sd([r["normalised_runout_front"] for r in rs]), _mean_sd([100 * x for x in dev], "{:.0f}") + " %",
-                     _mean_sd([r["normalised_runout_farthest"] for r in rs]), _mean_sd([r["repose_deg"] for r in rs], "{:.1f}"),
-                     f"{rest} of {len(rs)}", _mean_sd(cpu, "{:.0f}")])  # fmt: skip
-    head = ["L_i", "seeds", "a (built)", "front (L-L_i)/L_i", "front vs rods", "farthest (L-L_i)/L_i",
+        fr = g["targets"]["front_vs_rods"]
+        versions |= {str(r.get("code_version"))[:7] for r in got["rows"]}
+        loads += [x for r in got["rows"] for x in (r.get("load_average_start"), r.get("load_average")) if x is not None]
+        rows.append([f"{size} d", f"{g['n']} ({got['rows'][0]['n_particles']} grains)", _pm(g["aspect_ratio"], "{:.3f}"),
+                     _pm(g["normalised_runout_front"]), f"{_rods_cell(g['scaling'])}: {fmt(fr['deviation'], '{:+.0%}')}",
+                     _farthest(g), _pm(g["repose_deg"], "{:.1f}"), f"{g['n_rest']} of {g['n']}",
+                     _pm(g["case_cpu_s"], "{:.0f}")])  # fmt: skip
+    head = ["L_i", "seeds", "a (built)", "front (L-L_i)/L_i", "rods: front vs rods", "farthest (L-L_i)/L_i",
             "repose [deg]", "at rest within 6 tau", "CPU s per case"]  # fmt: skip
-    versions = sorted({str(r.get("code_version"))[:7] for rs in doc["sizes"].values() for r in rs})
-    m = doc.get("metadata", {})
-    return table(head, rows) + (f"\n\n({doc['variant']} variant, nominal a = {doc['a_nominal']:g}; {doc['rods']}; "
-                                f"code versions {', '.join(versions)}; stored {str(m.get('started', ''))[:10]})")
+    load = f"; the cases' load {min(loads):.1f}-{max(loads):.1f}" if loads else ""
+    return table(head, rows) + (f"\n\n({doc['variant']} variant, nominal a = {doc['a_nominal']:g}; front vs the true-2D "
+                                f"rods' 3.25 a^0.96 at the built a (arXiv:1512.05180); code versions "
+                                f"{', '.join(sorted(versions))}{load})")
