@@ -15,8 +15,8 @@ from sph_service.engine.continuity import continuity_start, continuity_start_ser
 from sph_service.engine.contact import contact_structure
 from sph_service.engine.effects.bottom_particles import bottom_excess, bottom_pressure
 from sph_service.engine.effects.gate import gate_removal_energy, move_gate
-from sph_service.engine.effects.mirror_walls import (append_ghosts, move_walls, update_ghosts, wall_bits, walls_moved,
-                                                     walls_power)  # fmt: skip
+from sph_service.engine.effects.mirror_walls import (WALL_ROUND_OFF, append_ghosts, move_walls, update_ghosts, wall_bits,
+                                                     walls_moved, walls_power)  # fmt: skip
 from sph_service.engine.effects.pressure import pair_form_excess, pair_form_excess_serial
 from sph_service.engine.effects.registry import body_switches, body_terms
 from sph_service.engine.effects.relaxation import relaxation_factor
@@ -72,7 +72,8 @@ def make_drivers(spec, parallel: bool) -> dict:
         if GATE:
             move_gate(walls, int(params[st.P_GATE_INDEX]), t_new, params[st.P_GATE_T0], params[st.P_GATE_SPEED],
                       params[st.P_GATE_Y0], dom_hi[VERT])  # fmt: skip
-        w0, w1, w2, w3, w4, w5, n_bad, disp2 = kick_drift(KS, n, x, v, a, books, dt, m, walls, dom_lo, dom_hi, x_ref,
+        w0, w1, w2, w3, w4, w5, n_bad, disp2 = kick_drift(KS, n, x, v, a, books, dt, m, walls,
+                                                          WALL_ROUND_OFF * params[st.P_D], dom_lo, dom_hi, x_ref,
                                                           flag)  # fmt: skip
         book(acc, NB, S0, S1, S2, S3, S4, S5, w0, w1, w2, w3, w4, w5)
         w_move, w_changed = walls_moved(walls, wall_ref) if WALLS else (0.0, False)

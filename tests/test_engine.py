@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from sph_service.engine import stepper as st
+from sph_service.engine.effects.mirror_walls import WALL_ROUND_OFF
 from sph_service.engine.kernels import dense_packing_w
 from sph_service.testing.reference import forces_reference, kdk_step_reference
 
@@ -80,6 +81,37 @@ def test_one_step_matches_reference():
     np.testing.assert_allclose(by_id(sim, sim.x), by_id_ref(ids0, x), rtol=1e-13)
     np.testing.assert_allclose(by_id(sim, sim.v), by_id_ref(ids0, v), rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(by_id(sim, sim.rho), by_id_ref(ids0, rho), rtol=1e-12)
+
+
+@pytest.mark.parametrize("start", ["inside", "on_wall"])
+def test_round_off_wall_crossing_is_reflected_as_the_reference(start):
+    """A grain that crosses a wall at rest by round-off (1e-13 m, against the bound
+    WALL_ROUND_OFF d = 1.6e-11 m) is put at its mirror image with its normal velocity
+    reversed, not stopped: the step equals the reference's (kdk_step_reference), and the
+    grain is inside the wall. "on_wall": it lay exactly on the wall (x = 0), so no sign
+    change marks the crossing, only the domain. Without the reflection both stop the run
+    ("grain crossed a wall", "grain left the domain": test_divergence.py)."""
+    sim = sim_of("paper_collapse", geometry__layers=4, geometry__per_layer=5, geometry__channel_length=0.2)
+    sim.initialise()
+    i = int(np.argmin(sim.x[:, 0]))  # a grain of the first column, next to the left wall (x = 0)
+    wall = sim.walls[sim.wall_index("left")]
+    assert wall[st.W_POS] == 0.0 and sim.dom_lo[0] == 0.0
+    x0 = 1e-13 if start == "inside" else 0.0
+    sim.x[i, 0] = x0
+    prm = sim.params
+    dt = prm[st.P_CU] * prm[st.P_D] / (prm[st.P_C] + np.sqrt((sim.v**2).sum(1)).max())
+    # the drift's velocity after the first half kick: to 1e-13 m beyond the wall
+    sim.v[i, 0] = -(x0 + 1e-13) / dt - 0.5 * dt * sim.a[i, 0]
+    assert WALL_ROUND_OFF * prm[st.P_D] > 1e-12
+    x, v, rho, p, a, dt_ref = kdk_step_reference(sim)
+    assert x[i, 0] > 0.0 and x[i, 0] < 1e-12  # the reference reflected it
+    ids0 = sim.ids.copy()
+    gid = ids0[i]
+    sim.advance_to(1.0, max_steps=1)
+    assert sim.step == 1 and dt == pytest.approx(dt_ref, rel=1e-15)
+    np.testing.assert_allclose(by_id(sim, sim.x), by_id_ref(ids0, x), rtol=1e-13, atol=1e-20)
+    np.testing.assert_allclose(by_id(sim, sim.v), by_id_ref(ids0, v), rtol=1e-9, atol=1e-12)
+    assert by_id(sim, sim.x)[gid, 0] > 0.0
 
 
 def by_id_ref(ids, arr):

@@ -42,12 +42,13 @@ def kick_component(v, a, books, nb, i, k, dt, m):
 
 
 @njit(cache=True, inline="always")
-def kick_drift(KS, n, x, v, a, books, dt, m, walls, dom_lo, dom_hi, x_ref, flag):
+def kick_drift(KS, n, x, v, a, books, dt, m, walls, wall_tol, dom_lo, dom_hi, x_ref, flag):
     """The first half kick of every grain (u += a dt/2, booking the work of each force
     share, :func:`kick_component`), then its drift x += u dt [m] with the checks (a
     status code per grain in ``flag``: a wall crossed, a non-finite value, the domain
-    left) and its displacement since the neighbour list's last rebuild (``x_ref``).
-    Returns (w0 .. w5 [J], the number of grains flagged, the largest displacement^2
+    left; a crossing of a wall at rest by at most ``wall_tol`` [m] is reflected,
+    effects/mirror_walls.crossed_a_wall) and its displacement since the neighbour
+    list's last rebuild (``x_ref``). Returns (w0 .. w5 [J], the number of grains flagged, the largest displacement^2
     [m^2])."""
     DIM, VERT, NB, WALLS, _RELAX = KS
     w0 = 0.0
@@ -72,7 +73,7 @@ def kick_drift(KS, n, x, v, a, books, dt, m, walls, dom_lo, dom_hi, x_ref, flag)
             xo = x[i, k]
             x[i, k] = xo + dt * v[i, k]
         if WALLS:
-            if crossed_a_wall(x, v, i, dt, walls, VERT):
+            if crossed_a_wall(x, v, i, dt, walls, VERT, wall_tol, dom_lo, dom_hi):
                 code = THROUGH_WALL
         for k in range(DIM):
             xk = x[i, k]

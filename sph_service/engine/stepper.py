@@ -46,7 +46,7 @@ from .contact import contact_structure
 from .continuity import CONTINUITY, continuity_start, continuity_start_serial
 from .effects.friction import FRICTION_STIFF_GUARD  # noqa: F401 (stepper.FRICTION_STIFF_GUARD: testing.reference)
 from .effects.mirror_walls import BOTTOM, N_WALL_COLS, W_ACTIVE, W_AXIS, W_POS, W_VEL, W_YLOW  # noqa: F401
-from .effects.mirror_walls import append_ghosts, update_ghosts, wall_bits, walls_moved
+from .effects.mirror_walls import WALL_ROUND_OFF, append_ghosts, update_ghosts, wall_bits, walls_moved
 from .effects.registry import body_switches, body_terms
 from .effects.relaxation import relaxation_factor
 from .forces import grain_forces
@@ -186,6 +186,7 @@ def make_stepper(spec: StepperSpec, parallel: bool = True):
         cscale = m / h ** x.shape[1]  # continuity's m / h^D (a run-time power, as continuity.py's)
         inv_hd1 = 1.0 / h ** (DIM + 1)
         rho_max = params[P_RHO_MAX]
+        wall_tol = WALL_ROUND_OFF * d  # a wall crossing by round-off is reflected (mirror_walls)
         tiny2 = (1e-12 * h) ** 2
         consts = (m, eps_h2, mu_hc, inv_h, inv_hd1, d_over_h, tiny2)
         # the pair terms' constants (hook "pair": their arguments' parts over params[])
@@ -234,8 +235,8 @@ def make_stepper(spec: StepperSpec, parallel: bool = True):
                 step_terms(t=t_new, fac=1.0)
                 # ---- first kick (booking the work of each force share), then drift
                 # with crossing and domain checks (a code per grain), in one pass ----
-                w0, w1, w2, w3, w4, w5, n_bad, disp2 = kick_drift(KICKS, n, x, v, a, books, dt, m, walls, dom_lo,
-                                                                  dom_hi, x_ref, flag)  # fmt: skip
+                w0, w1, w2, w3, w4, w5, n_bad, disp2 = kick_drift(KICKS, n, x, v, a, books, dt, m, walls, wall_tol,
+                                                                  dom_lo, dom_hi, x_ref, flag)  # fmt: skip
                 kick_terms(t=t_new, fac=1.0)  # hook "kick": the angular velocity's half kick (rotation)
                 drifted = True
                 book(acc, NB, S0, S1, S2, S3, S4, S5, w0, w1, w2, w3, w4, w5)

@@ -16,6 +16,7 @@ import numpy as np
 from ..engine import stepper as st
 from ..engine.bottom import BOTTOM_FIT_SPREAD
 from ..engine.continuity import CONTINUITY
+from ..engine.effects.mirror_walls import WALL_ROUND_OFF
 from ..engine.eos import density_from_pressure, pressure_reference
 from ..engine.kernels import SUPPORT, SUPPORT_TOL, kernel_df, kernel_f
 
@@ -243,6 +244,24 @@ def forces_reference(sim, x=None, v=None, rho=None, p=None):
     return rho, p, a
 
 
+def _reflect_round_off_crossings(sim, x_old, x, v):
+    """A grain that crossed a wall at rest by at most WALL_ROUND_OFF d in the drift (or lay
+    on it and is now just outside the domain) is put at its mirror image with its normal
+    velocity reversed (effects/mirror_walls.crossed_a_wall); in place."""
+    tol = WALL_ROUND_OFF * sim.params[st.P_D]
+    for w in sim.walls:
+        if w[st.W_ACTIVE] == 0.0 or w[st.W_VEL] != 0.0:
+            continue
+        ax, pos = int(w[st.W_AXIS]), w[st.W_POS]
+        for i in range(x.shape[0]):
+            if x[i, -1] < w[st.W_YLOW] or abs(x[i, ax] - pos) > tol:
+                continue
+            off = x[i, ax] < sim.dom_lo[ax] or x[i, ax] > sim.dom_hi[ax]
+            if (x_old[i, ax] - pos) * (x[i, ax] - pos) < 0.0 or (x_old[i, ax] == pos and off):
+                x[i, ax] = 2.0 * pos - x[i, ax]
+                v[i, ax] = -v[i, ax]
+
+
 def kdk_step_reference(sim):
     """One kick-drift-kick step of ``sim``'s current state (forces already evaluated;
     walls at rest, the gate not opening within the step).
@@ -258,6 +277,7 @@ def kdk_step_reference(sim):
     v = v + 0.5 * dt * a
     x_old = x
     x = x + dt * v
+    _reflect_round_off_crossings(sim, x_old, x, v)
     t_new = sim.time + dt
     if sim.spec.density == CONTINUITY:
         rho = continuity_density_reference(sim, x_old, x, sim.rho.astype(np.float64), sim.brho[: sim.n_fixed],

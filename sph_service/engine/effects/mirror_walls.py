@@ -1,6 +1,7 @@
 """Effect ``mirror_walls``: vertical walls represented by moving mirror ghost particles
 (docs/model.md, boundaries). Each step the walls move, a grain that crossed one stops the
-run, and every grain within the support H of an active wall gets a ghost: its mirror
+run (one that crossed a wall at rest by round-off is reflected back: WALL_ROUND_OFF), and
+every grain within the support H of an active wall gets a ghost: its mirror
 image, with the mirrored normal velocity. With the stepper's neighbour list kept over
 several steps (a skin, engine/neighbours.py), the ghosts are made at its rebuilds for
 every grain within H + skin of a wall, and each step :func:`update_ghosts` puts them at
@@ -79,9 +80,22 @@ def move_walls(walls, dt):
         walls[w, W_POS] += walls[w, W_VEL] * dt
 
 
+#: a crossing of a wall at rest by at most this many d is round-off, not motion: the
+#: grain is reflected back (crossed_a_wall). A grain that lies on a mirror wall stays
+#: on it only while its neighbours' and their ghosts' forces cancel exactly (its own
+#: coincident ghost gives no force with the analytic derivative); rounded differently
+#: (a fused multiply-add), it leaves by a few ulp of the wall's coordinate.
+WALL_ROUND_OFF = 1e-9
+
+
 @njit(cache=True, inline="always")
-def crossed_a_wall(x, v, i, dt, walls, vert):
-    """Whether grain i crossed an active wall in the drift just done (both moved)."""
+def crossed_a_wall(x, v, i, dt, walls, vert, tol, dom_lo, dom_hi):
+    """Whether grain i crossed an active wall in the drift just done (both moved), by
+    more than round-off. A crossing of a wall at rest by at most ``tol`` [m] is
+    reflected instead: x_n -> 2 x_w - x_n, u_n -> -u_n (the mirror image, which the
+    wall's ghosts already make of it; kinetic energy unchanged). So is a grain that lay
+    exactly on a wall at rest and is now within ``tol`` beyond it, outside the domain
+    (``dom_lo``, ``dom_hi`` [m]: which side of the wall is inside)."""
     for w in range(walls.shape[0]):
         if walls[w, W_ACTIVE] == 0.0:
             continue
@@ -90,8 +104,16 @@ def crossed_a_wall(x, v, i, dt, walls, vert):
         # the wall moved by W_VEL*dt during this step
         po = walls[w, W_POS] - walls[w, W_VEL] * dt
         pn = walls[w, W_POS]
-        if x[i, vert] >= walls[w, W_YLOW] and (xo - po) * (x[i, ax] - pn) < 0.0:
-            return True
+        if x[i, vert] < walls[w, W_YLOW]:
+            continue
+        side = (xo - po) * (x[i, ax] - pn)
+        off = x[i, ax] < dom_lo[ax] or x[i, ax] > dom_hi[ax]
+        if side < 0.0 or (xo == po and off):
+            if walls[w, W_VEL] == 0.0 and abs(x[i, ax] - pn) <= tol:
+                x[i, ax] = 2.0 * pn - x[i, ax]
+                v[i, ax] = -v[i, ax]
+            elif side < 0.0:
+                return True
     return False
 
 
