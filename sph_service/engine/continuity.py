@@ -38,7 +38,9 @@ force evaluation, over that time's neighbour list; S^new over the new one (the
 stepper's neighbour list). The stepper sums both inside its pair loops, pair after
 pair: S^new in the density pass as it walks the list (pairs.pair_sums with
 ``advance``; the entries beyond the support add exact zeros), T in the force pass
-(forces.grain_forces) -- so a pair that did not move books W_c - W_c = 0 exactly, and
+(forces.grain_forces) -- so a pair that did not move books W_c - W_c = 0 (to round-off:
+under the density pass's reassociation, jit.PAIR_FASTMATH, the two sums may add their
+pairs in different orders), and
 two passes over the pairs are saved (vs_pysph's tank, 1 thread, CPU time, one process:
 density pass + :func:`continuity_density` 142 -> 134 ns per grain, force pass +
 :func:`continuity_memory` 127 -> 118; load 3.7). Those two passes (four partial sums:

@@ -48,8 +48,8 @@ from . import forces
 from .effects.base import Call
 from .effects.registry import BODY_EFFECTS, BODY_HOOK, EFFECTS, PAIR_HOOK, SHARE_HOOK, STEP_HOOKS, check_term
 from .effects.registry import constant_parts, hook_terms, resolve_term, term_args, term_slots
-from .jit import njit
-from .layout import booked_shares
+from .jit import FORCE_FASTMATH, PAIR_FASTMATH, njit
+from .layout import booked_shares, stores_pair_gradients
 from .twins import serial_twin
 
 #: every hook composed into the time loop
@@ -342,16 +342,18 @@ def pair_forces(spec):
     """(numba function, key): forces.grain_forces written for ``spec`` (its markers
     replaced by the calls of the pair terms that are on, forces.py docstring), compiled
     with numba's cache (same file, name and line numbers; its closure holds ``key``, a
-    digest of the composed source, its constants and :data:`STAMP`, so that each
-    composition is its own cache entry). The stepper closes over ``key`` too."""
+    digest of the composed source, its constants, its fast-math flags (jit.py) and
+    :data:`STAMP`, so that each composition is its own cache entry). The stepper closes over ``key`` too."""
     func = forces.grain_forces
     lines, first = _forces_template()
     consts, terms = pair_parts(spec)
     text = _factory(func, lines, first, _pair_replace(terms), PAIR_MARKERS, ("PAIR_KEY",))
-    digest = hashlib.sha256("\n".join((text, *consts, STAMP)).encode()).hexdigest()
+    # the fast-math flags (jit.py): reassociation where the pass reads stored gradients
+    flags = PAIR_FASTMATH if stores_pair_gradients(spec) else FORCE_FASTMATH
+    digest = hashlib.sha256("\n".join((text, *consts, STAMP, *sorted(flags))).encode()).hexdigest()
     key = int(digest[:15], 16)
     glob = {**func.__globals__, **{f"_hook_pair_{k}": resolve_term(GROUPS[PAIR_HOOK][k][0].fn) for k, _, _ in terms}}
-    return njit(cache=True, error_model="numpy")(_make(func, text, glob, (key,))), key
+    return njit(cache=True, error_model="numpy", fastmath=flags)(_make(func, text, glob, (key,))), key
 
 
 def _stamp() -> str:

@@ -10,4 +10,18 @@ from .numba_cache import install
 
 install()
 
-__all__ = ["njit", "prange"]
+#: LLVM's fast-math flags of the two pair passes (pairs.pair_sums, the density pass; the
+#: force pass as hooks.pair_forces compiles it), none that assumes finite values (the
+#: divergence checks test for NaN): ``contract`` lets a * b + c become one fused
+#: multiply-add, ``reassoc`` reorders sums, ``arcp`` multiplies by a reciprocal where a
+#: division was written, ``nsz`` ignores the sign of a zero. Each changes results by
+#: round-off only. A grain lying on a mirror wall then leaves it by round-off, and the
+#: drift reflects it (effects/mirror_walls.WALL_ROUND_OFF). Measured (docs/accuracy.md,
+#: "The peer: PySPH"): the density pass gains with all four; the force pass with
+#: ``reassoc`` only where it reads the stored pair gradients (the wide kernels), and
+#: the frictional flow's ran 2.5 % slower with it, so the others' force pass has the
+#: other three (hooks.pair_forces).
+PAIR_FASTMATH = {"reassoc", "contract", "nsz", "arcp"}  # (numba takes a set, not a frozenset)
+FORCE_FASTMATH = {"contract", "nsz", "arcp"}
+
+__all__ = ["FORCE_FASTMATH", "PAIR_FASTMATH", "njit", "prange"]

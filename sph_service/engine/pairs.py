@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from .jit import njit, prange
+from .jit import PAIR_FASTMATH, njit, prange
 
 from .continuity import kernel_wc
 from .eos import pressure
@@ -138,8 +138,9 @@ def pair_sums(S, n, order, xs, bx, nbr, nbr_n, near, near_n, nbr_f, nbr_w, summe
       q <= 1 + SUPPORT_TOL, the density's r^2 <= H2, the contact pass's r < H), so
       every pair that adds anything to a later pass is in it and the later passes
       (forces, continuity, contacts, the walls' and the bottom row's terms) give the
-      same sums, bit for bit, over this list as over the whole one: the entries they
-      skip add exactly zero there. A list with a skin (neighbours.py) holds about
+      same sums over this list as over the whole one: the entries they skip add
+      exactly zero there (bit for bit but for the order of addition that the pair
+      passes' reassociation may choose, jit.PAIR_FASTMATH). A list with a skin (neighbours.py) holds about
       twice as many entries as lie within H (2D tank, skin 0.2 d: 5.8 against 3.1).
     - PAIR_F (wide kernels): nbr_f[i, c] = (dW/dr)/r = sigma_D f'(q)/q / h^(D+2)
       [1/m^(D+2)] of the compact entry c, for the force pass;
@@ -215,7 +216,7 @@ def pair_sums(S, n, order, xs, bx, nbr, nbr_n, near, near_n, nbr_f, nbr_w, summe
 
 
 #: the density pass compiled for numba's threads and as the serial stepper's twin (twins.py)
-pair_sums, pair_sums_serial = compile_twins(pair_sums)
+pair_sums, pair_sums_serial = compile_twins(pair_sums, fastmath=PAIR_FASTMATH)
 
 
 @njit(cache=True)
