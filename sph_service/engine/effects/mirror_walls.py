@@ -107,9 +107,9 @@ def crossed_a_wall(x, v, i, dt, walls, vert, tol, dom_lo, dom_hi):
         if x[i, vert] < walls[w, W_YLOW]:
             continue
         side = (xo - po) * (x[i, ax] - pn)
-        off = x[i, ax] < dom_lo[ax] or x[i, ax] > dom_hi[ax]
-        if side < 0.0 or (xo == po and off):
-            if walls[w, W_VEL] == 0.0 and abs(x[i, ax] - pn) <= tol:
+        if side <= 0.0:  # (rare: a crossing, or a grain exactly on the wall before or after)
+            off = x[i, ax] < dom_lo[ax] or x[i, ax] > dom_hi[ax]
+            if walls[w, W_VEL] == 0.0 and abs(x[i, ax] - pn) <= tol and (side < 0.0 or (xo == po and off)):
                 x[i, ax] = 2.0 * pn - x[i, ax]
                 v[i, ax] = -v[i, ax]
             elif side < 0.0:
