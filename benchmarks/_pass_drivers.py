@@ -15,8 +15,8 @@ from sph_service.engine.continuity import continuity_start, continuity_start_ser
 from sph_service.engine.contact import contact_structure
 from sph_service.engine.effects.bottom_particles import bottom_excess, bottom_pressure
 from sph_service.engine.effects.gate import gate_removal_energy, move_gate
-from sph_service.engine.effects.mirror_walls import (WALL_ROUND_OFF, append_ghosts, move_walls, update_ghosts, wall_bits,
-                                                     walls_moved, walls_power)  # fmt: skip
+from sph_service.engine.effects.mirror_walls import (WALL_ROUND_OFF, append_ghosts, move_walls, update_ghosts,
+                                                     wall_bits, walls_moved, walls_power)  # fmt: skip
 from sph_service.engine.effects.pressure import pair_form_excess, pair_form_excess_serial
 from sph_service.engine.effects.registry import body_switches, body_terms
 from sph_service.engine.effects.relaxation import relaxation_factor

@@ -90,7 +90,11 @@ def test_round_off_wall_crossing_is_reflected_as_the_reference(start):
     reversed, not stopped: the step equals the reference's (kdk_step_reference), and the
     grain is inside the wall. "on_wall": it lay exactly on the wall (x = 0), so no sign
     change marks the crossing, only the domain. Without the reflection both stop the run
-    ("grain crossed a wall", "grain left the domain": test_divergence.py)."""
+    ("grain crossed a wall", "grain left the domain": test_divergence.py). Round-off against
+    the reference, measured 2026-12-18: 0 in x, 5.3e-16 m/s in v (the grain's u_x is 2.9 m/s
+    after the step: its coincident ghost pushes it in); the bounds, 1e-13 relative in x and
+    1e-13 m/s + 1e-12 relative in v, are far below the 7.6e-9 m/s that a reflection without
+    the reversed normal velocity would leave."""
     sim = sim_of("paper_collapse", geometry__layers=4, geometry__per_layer=5, geometry__channel_length=0.2)
     sim.initialise()
     i = int(np.argmin(sim.x[:, 0]))  # a grain of the first column, next to the left wall (x = 0)
@@ -110,7 +114,7 @@ def test_round_off_wall_crossing_is_reflected_as_the_reference(start):
     sim.advance_to(1.0, max_steps=1)
     assert sim.step == 1 and dt == pytest.approx(dt_ref, rel=1e-15)
     np.testing.assert_allclose(by_id(sim, sim.x), by_id_ref(ids0, x), rtol=1e-13, atol=1e-20)
-    np.testing.assert_allclose(by_id(sim, sim.v), by_id_ref(ids0, v), rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(by_id(sim, sim.v), by_id_ref(ids0, v), rtol=1e-12, atol=1e-13)
     assert by_id(sim, sim.x)[gid, 0] > 0.0
 
 

@@ -48,7 +48,7 @@ from . import forces
 from .effects.base import Call
 from .effects.registry import BODY_EFFECTS, BODY_HOOK, EFFECTS, PAIR_HOOK, SHARE_HOOK, STEP_HOOKS, check_term
 from .effects.registry import constant_parts, hook_terms, resolve_term, term_args, term_slots
-from .jit import FORCE_FASTMATH, PAIR_FASTMATH, njit
+from .jit import IN_ORDER_FASTMATH, PAIR_FASTMATH, njit
 from .layout import booked_shares, stores_pair_gradients
 from .twins import serial_twin
 
@@ -343,13 +343,14 @@ def pair_forces(spec):
     replaced by the calls of the pair terms that are on, forces.py docstring), compiled
     with numba's cache (same file, name and line numbers; its closure holds ``key``, a
     digest of the composed source, its constants, its fast-math flags (jit.py) and
-    :data:`STAMP`, so that each composition is its own cache entry). The stepper closes over ``key`` too."""
+    :data:`STAMP`, so that each composition is its own cache entry). The stepper closes
+    over ``key`` too."""
     func = forces.grain_forces
     lines, first = _forces_template()
     consts, terms = pair_parts(spec)
     text = _factory(func, lines, first, _pair_replace(terms), PAIR_MARKERS, ("PAIR_KEY",))
     # the fast-math flags (jit.py): reassociation where the pass reads stored gradients
-    flags = PAIR_FASTMATH if stores_pair_gradients(spec) else FORCE_FASTMATH
+    flags = PAIR_FASTMATH if stores_pair_gradients(spec) else IN_ORDER_FASTMATH
     digest = hashlib.sha256("\n".join((text, *consts, STAMP, *sorted(flags))).encode()).hexdigest()
     key = int(digest[:15], 16)
     glob = {**func.__globals__, **{f"_hook_pair_{k}": resolve_term(GROUPS[PAIR_HOOK][k][0].fn) for k, _, _ in terms}}

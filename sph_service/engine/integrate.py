@@ -48,8 +48,8 @@ def kick_drift(KS, n, x, v, a, books, dt, m, walls, wall_tol, dom_lo, dom_hi, x_
     status code per grain in ``flag``: a wall crossed, a non-finite value, the domain
     left; a crossing of a wall at rest by at most ``wall_tol`` [m] is reflected,
     effects/mirror_walls.crossed_a_wall) and its displacement since the neighbour
-    list's last rebuild (``x_ref``). Returns (w0 .. w5 [J], the number of grains flagged, the largest displacement^2
-    [m^2])."""
+    list's last rebuild (``x_ref``). Returns (w0 .. w5 [J], the number of grains
+    flagged, the largest displacement^2 [m^2])."""
     DIM, VERT, NB, WALLS, _RELAX = KS
     w0 = 0.0
     w1 = 0.0

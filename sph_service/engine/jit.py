@@ -17,11 +17,12 @@ install()
 #: division was written, ``nsz`` ignores the sign of a zero. Each changes results by
 #: round-off only. A grain lying on a mirror wall then leaves it by round-off, and the
 #: drift reflects it (effects/mirror_walls.WALL_ROUND_OFF). Measured (docs/accuracy.md,
-#: "The peer: PySPH"): the density pass gains with all four; the force pass with
-#: ``reassoc`` only where it reads the stored pair gradients (the wide kernels), and
-#: the frictional flow's ran 2.5 % slower with it, so the others' force pass has the
-#: other three (hooks.pair_forces).
+#: "The peer: PySPH"): the density pass gains with all four, and so does the force pass
+#: where it reads the stored pair gradients (the wide kernels); the frictional flow's
+#: force pass ran 2.5 % slower with ``reassoc``, so the other force passes take
+#: IN_ORDER_FASTMATH, the same flags with the sums added in the order written
+#: (hooks.pair_forces chooses).
 PAIR_FASTMATH = {"reassoc", "contract", "nsz", "arcp"}  # (numba takes a set, not a frozenset)
-FORCE_FASTMATH = {"contract", "nsz", "arcp"}
+IN_ORDER_FASTMATH = PAIR_FASTMATH - {"reassoc"}
 
-__all__ = ["FORCE_FASTMATH", "PAIR_FASTMATH", "njit", "prange"]
+__all__ = ["IN_ORDER_FASTMATH", "PAIR_FASTMATH", "njit", "prange"]

@@ -140,8 +140,8 @@ def pair_sums(S, n, order, xs, bx, nbr, nbr_n, near, near_n, nbr_f, nbr_w, summe
       (forces, continuity, contacts, the walls' and the bottom row's terms) give the
       same sums over this list as over the whole one: the entries they skip add
       exactly zero there (bit for bit but for the order of addition that the pair
-      passes' reassociation may choose, jit.PAIR_FASTMATH). A list with a skin (neighbours.py) holds about
-      twice as many entries as lie within H (2D tank, skin 0.2 d: 5.8 against 3.1).
+      passes' reassociation may choose, jit.PAIR_FASTMATH). A list with a skin
+      (neighbours.py) holds about twice as many entries as lie within H (2D tank, skin 0.2 d: 5.8 against 3.1).
     - PAIR_F (wide kernels): nbr_f[i, c] = (dW/dr)/r = sigma_D f'(q)/q / h^(D+2)
       [1/m^(D+2)] of the compact entry c, for the force pass;
     - CONT (density by continuity): nbr_w[i, c] = sigma_D f_c(q) (continuity.kernel_wc,

@@ -257,7 +257,7 @@ def _reflect_round_off_crossings(sim, x_old, x, v):
             if x[i, -1] < w[st.W_YLOW] or abs(x[i, ax] - pos) > tol:
                 continue
             off = x[i, ax] < sim.dom_lo[ax] or x[i, ax] > sim.dom_hi[ax]
-            if (x_old[i, ax] - pos) * (x[i, ax] - pos) < 0.0 or (x_old[i, ax] == pos and off):
+            if (x_old[i, ax] - pos) * (x[i, ax] - pos) < 0.0 or off:
                 x[i, ax] = 2.0 * pos - x[i, ax]
                 v[i, ax] = -v[i, ax]
 

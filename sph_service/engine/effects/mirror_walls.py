@@ -94,8 +94,8 @@ def crossed_a_wall(x, v, i, dt, walls, vert, tol, dom_lo, dom_hi):
     more than round-off. A crossing of a wall at rest by at most ``tol`` [m] is
     reflected instead: x_n -> 2 x_w - x_n, u_n -> -u_n (the mirror image, which the
     wall's ghosts already make of it; kinetic energy unchanged). So is a grain that lay
-    exactly on a wall at rest and is now within ``tol`` beyond it, outside the domain
-    (``dom_lo``, ``dom_hi`` [m]: which side of the wall is inside)."""
+    exactly on a wall at rest (no sign change marks its crossing) and is now within
+    ``tol`` beyond it, outside the domain (``dom_lo``, ``dom_hi`` [m])."""
     for w in range(walls.shape[0]):
         if walls[w, W_ACTIVE] == 0.0:
             continue
@@ -109,7 +109,7 @@ def crossed_a_wall(x, v, i, dt, walls, vert, tol, dom_lo, dom_hi):
         side = (xo - po) * (x[i, ax] - pn)
         if side <= 0.0:  # (rare: a crossing, or a grain exactly on the wall before or after)
             off = x[i, ax] < dom_lo[ax] or x[i, ax] > dom_hi[ax]
-            if walls[w, W_VEL] == 0.0 and abs(x[i, ax] - pn) <= tol and (side < 0.0 or (xo == po and off)):
+            if walls[w, W_VEL] == 0.0 and abs(x[i, ax] - pn) <= tol and (side < 0.0 or off):
                 x[i, ax] = 2.0 * pn - x[i, ax]
                 v[i, ax] = -v[i, ax]
             elif side < 0.0:
