@@ -211,6 +211,28 @@ def ab_table(doc) -> str:
     return table(head, rows) + f"\n\nBest of {doc['rounds']} alternating rounds per side ({_when(doc)})."
 
 
+# ----------------------------------------------------------------- benchmarks/cpu_ab.py
+#: cpu_ab.py's scenes, as the tables name them (their builders: cpu_ab.py's docstring)
+CPU_AB_SCENES = {"continuity": "vs_pysph tank, density by continuity (5,022 grains, Wendland C2)",
+                 "summation": "vs_pysph tank, summation", "tank": "composite kernel, 10^4-grain tank at rest",
+                 "flow": "composite kernel, 10^4-grain frictional flow"}
+
+
+def cpu_ab_table(runs) -> str:
+    """cpu_ab.py A/Bs (a dict of its outputs, each a scene set): per scene, each side's best CPU
+    ns per particle-step over its rounds and new / ref; the commits, rounds and when."""
+    rows, notes = [], []
+    for doc in runs.values():
+        for scene, ratio in doc["new_over_ref"].items():
+            rows.append([CPU_AB_SCENES.get(scene, scene), f"{doc['best']['ref'][scene]:.1f}",
+                         f"{doc['best']['new'][scene]:.1f}", f"{ratio:.3f}"])
+        m = doc.get("metadata", {})
+        rounds = len(doc["runs"]["new"])
+        notes.append(f"{str(m.get('commit', ''))[:7]} against {doc['ref']}, {rounds} rounds, {_when(doc)}")
+    head = ["scene (1 thread, CPU ns per particle-step, best of each side's rounds)", "ref", "new", "new / ref"]
+    return table(head, rows) + f"\n\n({'; '.join(notes)})"
+
+
 # ------------------------------------------------------- benchmarks/engine.py --skin-scan
 def skin_scan(doc) -> str:
     """The neighbour list's skin against throughput on the collapsing column."""

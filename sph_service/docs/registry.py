@@ -74,6 +74,7 @@ SWEEP = "benchmarks/results/sweep.json"
 SWEEP_CMD = f"python benchmarks/sweep.py --rounds 5 --json {SWEEP}"
 COSIM_STEPS = "benchmarks/results/cosim_steps.json"
 COSIM_STEPS_CMD = f"python benchmarks/cosim_steps.py --out {COSIM_STEPS}"
+PAIR_FASTMATH_AB = "benchmarks/results/pair_fastmath_ab.json"
 CONTACT_COST = "benchmarks/results/contact_cost.json"
 CONTACT_COST_CMD = f"python benchmarks/contact_cost.py --out {CONTACT_COST}"
 CONTACT_SENSITIVITY = "benchmarks/results/contact_sensitivity.json"
@@ -177,6 +178,9 @@ REGISTRY: dict[str, Figure] = {
     "restitution_table": Figure(RESTITUTION, b.restitution_table, "e against mu", command=RESTITUTION_CMD),
     "contact_cost_table": Figure(CONTACT_COST, b.contact_cost_table, "cost ratio per contact effect, resting column",
                                  command=CONTACT_COST_CMD),
+    # docs/accuracy.md (benchmarks/cpu_ab.py, stored with the variants it tried)
+    "pair_fastmath_ab": Figure(PAIR_FASTMATH_AB, lambda d: b.cpu_ab_table(d["adopted_ab"]),
+                               "fast-math flags in the pair passes, CPU-time A/B"),
     # docs/sweeps.md (benchmarks/sweep.py)
     "sweep_benchmark": Figure(SWEEP, b.sweep_table, "sweep speed-up: serial, LocalCluster, plain pool", command=SWEEP_CMD),
     # docs/cosimulation.md (benchmarks/cosim_steps.py)
